@@ -1,11 +1,16 @@
 #!/usr/bin/env python3
-"""SIFT matching: OpenCV (SIFT + BFMatcher ratio 0.8 + findFundamentalMat FM_RANSAC 1.5 px)
+"""SIFT (or, with --orb N, ORB) matching: OpenCV (SIFT + BFMatcher ratio 0.8 + findFundamentalMat FM_RANSAC 1.5 px)
 versus `roverloc match` (SIFT, ratio 0.8, F by LO-RANSAC, Sampson 1.5 px) on the same image
 pairs: `roverloc` is `--no-mutual` (the same ratio test as OpenCV, nothing more), `roverloc
 +mutual` the CLI's default (ratio test and mutual check).
 
     /work/venv-geometry/bin/python bench/peers/sift_match.py \
         --roverloc target/release/roverloc --work /tmp/sift-bench [--json out.json]
+
+With `--orb N` both sides use ORB with a budget of N features per image instead: OpenCV
+`ORB_create(nfeatures=N)` + BFMatcher NORM_HAMMING with the same ratio test, and `roverloc
+match --detector orb --max-features N` (OpenCV's ORB keypoints are level pixels times the
+scale, roverloc's are pixel-centre aligned: they differ by up to 0.5·(s − 1) px, < 2 px).
 
 Pairs: the MSL Navcam stereo pair (sol 1431, rectified PNGs and raw JPEGs), KITTI 06 frame 0
 left/right and frame 0/5 left, and a synthetic pair with known correspondences: the MSL left
@@ -73,19 +78,20 @@ def precision(x1, x2, H, tol=2.0):
     return float(np.mean(np.linalg.norm(p - x2, axis=1) < tol))
 
 
-def opencv_run(p1, p2, H):
+def opencv_run(p1, p2, H, orb=0):
     i1 = cv2.imread(p1, cv2.IMREAD_GRAYSCALE)
     i2 = cv2.imread(p2, cv2.IMREAD_GRAYSCALE)
     t0 = time.perf_counter()
-    sift = cv2.SIFT_create()
-    k1, d1 = sift.detectAndCompute(i1, None)
-    k2, d2 = sift.detectAndCompute(i2, None)
+    det = cv2.ORB_create(nfeatures=orb) if orb else cv2.SIFT_create()
+    k1, d1 = det.detectAndCompute(i1, None)
+    k2, d2 = det.detectAndCompute(i2, None)
     t1 = time.perf_counter()
-    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    knn = cv2.BFMatcher(cv2.NORM_HAMMING if orb else cv2.NORM_L2).knnMatch(d1, d2, k=2)
     good = [m[0] for m in knn if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]
     t2 = time.perf_counter()
-    x1 = np.float64([k1[m.queryIdx].pt for m in good]) - 0.25
-    x2 = np.float64([k2[m.trainIdx].pt for m in good]) - 0.25
+    shift = 0.0 if orb else 0.25
+    x1 = np.float64([k1[m.queryIdx].pt for m in good]).reshape(-1, 2) - shift
+    x2 = np.float64([k2[m.trainIdx].pt for m in good]).reshape(-1, 2) - shift
     verified, mask = 0, None
     if len(good) >= 8:
         F, mask = cv2.findFundamentalMat(x1, x2, cv2.FM_RANSAC, 1.5, 0.99)
@@ -100,9 +106,11 @@ def opencv_run(p1, p2, H):
                 time_total_s=t3 - t0)
 
 
-def roverloc_run(exe, p1, p2, H, work, tag, mutual):
+def roverloc_run(exe, p1, p2, H, work, tag, mutual, orb=0):
     out = os.path.join(work, f"{tag}.csv")
     cmd = [exe, "match", p1, p2, "--out", out, "--json"] + ([] if mutual else ["--no-mutual"])
+    if orb:
+        cmd += ["--detector", "orb", "--max-features", str(orb)]
     r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     j = json.loads(r.stdout)
     with open(out) as f:
@@ -122,6 +130,7 @@ def main():
     ap.add_argument("--roverloc", default="target/release/roverloc")
     ap.add_argument("--work", default="/tmp/sift-bench")
     ap.add_argument("--json")
+    ap.add_argument("--orb", type=int, default=0, help="ORB with this feature budget")
     a = ap.parse_args()
     os.makedirs(a.work, exist_ok=True)
     pairs = [(n, p1, p2, None) for n, p1, p2 in PAIRS]
@@ -129,15 +138,15 @@ def main():
     pairs.append(("msl left vs H(rot 20 deg, x0.8)", w1, w2, H))
     print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads")
     print("| pair | impl | features | putative | verified | inlier ratio | precision (2 px) "
-          "| SIFT s | match s | RANSAC s | total s |")
+          f"| {'ORB' if a.orb else 'SIFT'} s | match s | RANSAC s | total s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     results = []
     for k, (name, p1, p2, Hk) in enumerate(pairs):
         for impl in ("opencv", "roverloc", "roverloc +mutual"):
-            r = (opencv_run(p1, p2, Hk) if impl == "opencv"
+            r = (opencv_run(p1, p2, Hk, a.orb) if impl == "opencv"
                  else roverloc_run(a.roverloc, p1, p2, Hk, a.work,
                                    f"pair{k}_" + ("mutual" if "+" in impl else "ratio"),
-                                   mutual=impl != "roverloc"))
+                                   mutual=impl != "roverloc", orb=a.orb))
             r.update(pair=name, impl=impl)
             results.append(r)
             prec = "-" if r["precision"] is None else f"{r['precision']:.4f}"

@@ -27,6 +27,7 @@ use crate::cholesky::RcsSolver;
 use crate::evaluate::{self, Linearization, State};
 use crate::layout::{Layout, opt};
 use crate::loss::Loss;
+use crate::parameterization::PoseParameterization;
 use crate::problem::{Problem, ProblemError};
 use crate::residual::CameraModel;
 use crate::schur::Normal;
@@ -96,7 +97,14 @@ pub fn covariance<M: CameraModel>(
     let layout = Layout::new(problem);
     let state = State::from_problem(problem);
     let mut lin = Linearization::default();
-    evaluate::linearize(problem, &layout, &state, &options.loss, &mut lin);
+    evaluate::linearize(
+        problem,
+        &layout,
+        &state,
+        &options.loss,
+        PoseParameterization::RightSe3,
+        &mut lin,
+    );
     let mut normal = Normal::default();
     normal.build(&layout, &lin);
     let damp = vec![0.0; layout.n_unknowns()];

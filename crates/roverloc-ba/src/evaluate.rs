@@ -10,6 +10,7 @@ use roverloc_geom::lie::Se3;
 
 use crate::layout::Layout;
 use crate::loss::{Corrector, Loss};
+use crate::parameterization::{PoseParameterization, tangent_map};
 use crate::problem::Problem;
 use crate::residual::{CameraModel, pose_prior, reprojection};
 
@@ -137,14 +138,29 @@ pub(crate) fn cost<M: CameraModel>(
     0.5 * chunks.iter().sum::<f64>() + prior_cost(problem, state)
 }
 
-/// Residuals, loss-corrected Jacobians and the cost at `state`, into `lin`.
+/// Maps the right-perturbation pose columns `[J_ρ | J_φ]` of `J` (any number of rows) into the
+/// coordinates of the pose parameterization (`parameterization.rs`).
+fn map_pose_columns<const R: usize>(
+    J: &mut nalgebra::SMatrix<f64, R, 6>,
+    map: &(nalgebra::Matrix3<f64>, nalgebra::Matrix3<f64>),
+) {
+    let rho = J.fixed_view::<R, 3>(0, 0) * map.0;
+    let phi = J.fixed_view::<R, 3>(0, 3) * map.1;
+    J.fixed_view_mut::<R, 3>(0, 0).copy_from(&rho);
+    J.fixed_view_mut::<R, 3>(0, 3).copy_from(&phi);
+}
+
+/// Residuals, loss-corrected Jacobians and the cost at `state`, into `lin`, with the pose
+/// columns in the coordinates of `param`.
 pub(crate) fn linearize<M: CameraModel>(
     problem: &Problem<M>,
     layout: &Layout,
     state: &State,
     loss: &Loss,
+    param: PoseParameterization,
     lin: &mut Linearization,
 ) {
+    let maps: Vec<_> = state.poses.iter().map(|T| tangent_map(param, T)).collect();
     let n = problem.observations.len();
     let stride = layout.jcam_stride;
     lin.obs.resize(n, ObsLin::default());
@@ -175,6 +191,9 @@ pub(crate) fn linearize<M: CameraModel>(
                     obs.sqrt_info.as_ref(),
                     Some((&mut J_pose, &mut ol.J_point, &mut jc[12..])),
                 );
+                if let Some(map) = &maps[problem.cameras[obs.camera].pose] {
+                    map_pose_columns(&mut J_pose, map);
+                }
                 jc[..12].copy_from_slice(J_pose.as_slice());
                 let s = r.norm_squared();
                 let rho = loss.evaluate(s);
@@ -198,6 +217,9 @@ pub(crate) fn linearize<M: CameraModel>(
             &p.sqrt_info,
             Some(&mut j),
         );
+        if let Some(map) = &maps[p.pose] {
+            map_pose_columns(&mut j, map);
+        }
         prior += 0.5 * r.norm_squared();
         lin.prior_r.push(r);
         lin.prior_J.push(j);

@@ -1,7 +1,7 @@
 //! Sparse bundle adjustment for roverloc.
 //!
 //! Minimises `½ Σ ρ(|Σ^(−½)(π(T_cam_world · p_world) − pixel)|²) + ½ Σ |prior residuals|²` over
-//! camera poses (SE(3), right perturbation), intrinsics and points, with Levenberg–Marquardt in
+//! camera poses (SE(3), right perturbation or Ceres's additive angle-axis), intrinsics and points, with Levenberg–Marquardt in
 //! Ceres's trust-region form, the points eliminated by the Schur complement, and the reduced
 //! camera system solved by dense or sparse Cholesky (faer). Sources: Triggs et al. 2000
 //! ("Bundle adjustment — a modern synthesis"), Agarwal et al. 2010 ("Bundle adjustment in the
@@ -16,6 +16,7 @@
 //! | `evaluate` | residuals and Jacobians over all blocks (rayon) |
 //! | `schur` | point elimination and back-substitution |
 //! | `cholesky` | dense / sparse (reused symbolic) factorisation of the reduced system |
+//! | [`parameterization`] | how a step perturbs a pose block (right SE(3) or additive angle-axis) |
 //! | `lm` | the Levenberg–Marquardt loop ([`solve`], [`SolverOptions`], [`Summary`]) |
 //! | [`mod@covariance`] | σ̂0² and marginal camera covariances from the inverse Schur complement |
 //! | [`io::bal`] | BAL files, plain or bzip2 |
@@ -24,17 +25,18 @@
 //! tangent `[ρ; φ]`, right perturbation, covariances in that tangent space. Results are
 //! deterministic: one machine gives the same bits for any thread count.
 //!
-//! BAL dev set, 50 iterations, 1 thread, `roverloc ba FILE --out SOL --threads 1 [--loss huber]`
-//! (release build, shared 2-core machine under load; Ceres 2.1 figures from
-//! `shared/bench/ba/RESULTS.md`, measured earlier on the same kind of machine):
+//! BAL dev set against Ceres 2.1 in the same session (`python bench/peers/ba_ceres.py`: 50
+//! iterations at most, 1 thread, median CPU of 3 interleaved runs, costs scored by the shared
+//! `score.py`; shared 2-core machine under load, so ratios only), with the angle-axis pose
+//! parameterization that Ceres's BAL setup uses ([`PoseParameterization`]):
 //!
-//! | problem | loss | final cost | Ceres | CPU s | Ceres CPU s |
-//! |---|---|---|---|---|---|
-//! | Ladybug 49-7776 | trivial | 1.334429e4 (32 it., converged) | 1.334432e4 | 1.29 | 2.15 |
-//! | Ladybug 49-7776 | Huber(1) | 7.648966e3 (50 it.) | 7.649720e3 | 1.71 | 2.05 |
-//! | Trafalgar 21-11315 | trivial | 3.037864e4 (9 it., converged) | 3.037865e4 | 0.44 | 0.56 |
-//! | Trafalgar 21-11315 | Huber(1) | 1.369902e4 (50 it.) | 1.369897e4 | 1.71 | 2.83 |
-//! | Dubrovnik 3-7 | trivial | 1.659759e-2 (50 it.) | 1.349025e-2 | 0.00 | 0.003 |
+//! | problem | loss | final cost (steps) | Ceres (steps) | CPU ratio to Ceres |
+//! |---|---|---|---|---|
+//! | Ladybug 49-7776 | trivial | 1.334429e4 (32, converged) | 1.334432e4 (31) | 0.66 |
+//! | Ladybug 49-7776 | Huber(1) | 7.648939e3 (50) | 7.649720e3 (30, converged) | 1.16 |
+//! | Trafalgar 21-11315 | trivial | 3.037864e4 (8, converged) | 3.037865e4 (7) | 0.78 |
+//! | Trafalgar 21-11315 | Huber(1) | 1.369897e4 (50) | 1.369897e4 (50) | 0.80 |
+//! | Dubrovnik 3-7 | trivial | 1.349025e-2 (50) | 1.349025e-2 (50) | – |
 //!
 //! ```
 //! use roverloc_ba::{SolverOptions, solve, io::bal::parse_bal};
@@ -57,6 +59,7 @@ pub mod io;
 mod layout;
 mod lm;
 pub mod loss;
+pub mod parameterization;
 pub mod problem;
 pub mod residual;
 mod schur;
@@ -69,6 +72,7 @@ pub use cholesky::LinearSolver;
 pub use covariance::{CovarianceError, CovarianceOptions, Precision, covariance};
 pub use lm::{IterationSummary, SolveError, SolverOptions, Summary, Termination, solve};
 pub use loss::Loss;
+pub use parameterization::PoseParameterization;
 pub use problem::{
     Camera, Intrinsics, Observation, Point, PoseBlock, PosePrior, Problem, ProblemError,
 };

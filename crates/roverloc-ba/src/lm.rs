@@ -1,7 +1,8 @@
 //! Levenberg–Marquardt on the manifold with Ceres's trust-region schedule.
 //!
 //! Problem: minimise `F(x) = ½ Σ ρ(|r_i(x)|²) + ½ Σ |r_prior(x)|²` over pose blocks (SE(3),
-//! right perturbation `T ⊞ δ = T·exp(δ)`), intrinsics and points (Euclidean `x + δ`).
+//! right perturbation `T ⊞ δ = T·exp(δ)` or Ceres's additive angle-axis, `parameterization.rs`),
+//! intrinsics and points (Euclidean `x + δ`).
 //!
 //! Method (Ceres `trust_region_minimizer.cc` + `levenberg_marquardt_strategy.cc`, the setup of
 //! Agarwal et al. 2010 "Bundle adjustment in the large"):
@@ -30,6 +31,7 @@ use crate::cholesky::{LinearSolver, RcsSolver};
 use crate::evaluate::{self, Linearization, State};
 use crate::layout::{Layout, opt};
 use crate::loss::Loss;
+use crate::parameterization::{self, PoseParameterization};
 use crate::problem::{Problem, ProblemError};
 use crate::residual::CameraModel;
 use crate::schur::Normal;
@@ -65,6 +67,8 @@ pub struct SolverOptions {
     pub dense_max_unknowns: usize,
     /// Worker threads; 0 uses rayon's global pool.
     pub num_threads: usize,
+    /// Local parameterization of the pose blocks (`parameterization.rs`).
+    pub pose_parameterization: PoseParameterization,
 }
 
 impl Default for SolverOptions {
@@ -84,6 +88,7 @@ impl Default for SolverOptions {
             linear_solver: LinearSolver::Auto,
             dense_max_unknowns: 600,
             num_threads: 0,
+            pose_parameterization: PoseParameterization::RightSe3,
         }
     }
 }
@@ -200,6 +205,7 @@ pub(crate) fn apply_step<M: CameraModel>(
     state: &State,
     dc: &[f64],
     dp: &[Vector3<f64>],
+    param: PoseParameterization,
     out: &mut State,
 ) {
     out.clone_from(state);
@@ -207,7 +213,7 @@ pub(crate) fn apply_step<M: CameraModel>(
         if let Some(v) = opt(layout.pose_var[i]) {
             let o = layout.var_offset[v];
             let d = Vector6::from_column_slice(&dc[o..o + 6]);
-            *T = T.plus(&d);
+            *T = parameterization::plus(param, T, &d);
         }
     }
     for (i, k) in problem.intrinsics.iter().enumerate() {
@@ -321,11 +327,12 @@ fn solve_inner<M: CameraModel>(
     };
     let mut rcs = RcsSolver::new(&layout, sparse);
     let loss = options.loss;
+    let param = options.pose_parameterization;
     let mut state = State::from_problem(problem);
     let mut candidate = state.clone();
     let mut lin = Linearization::default();
     let mut normal = Normal::default();
-    evaluate::linearize(problem, &layout, &state, &loss, &mut lin);
+    evaluate::linearize(problem, &layout, &state, &loss, param, &mut lin);
     let initial_cost = lin.cost;
     if !initial_cost.is_finite() {
         return Err(SolveError::NonFiniteInitialCost);
@@ -393,7 +400,7 @@ fn solve_inner<M: CameraModel>(
                         per_iteration.push(record);
                         break Termination::Converged;
                     }
-                    apply_step(problem, &layout, &state, &dc, &dp, &mut candidate);
+                    apply_step(problem, &layout, &state, &dc, &dp, param, &mut candidate);
                     let new_cost = evaluate::cost(problem, &layout, &candidate, &loss);
                     let q = (cost - new_cost) / model;
                     record.relative_decrease = q;
@@ -419,9 +426,17 @@ fn solve_inner<M: CameraModel>(
                 }
             }
         };
+        tracing::debug!(
+            iteration = iterations,
+            cost = record.cost,
+            radius = record.trust_region_radius,
+            relative_decrease = record.relative_decrease,
+            taken = record.step_taken,
+            "lm step"
+        );
         per_iteration.push(record);
         if accepted {
-            evaluate::linearize(problem, &layout, &state, &loss, &mut lin);
+            evaluate::linearize(problem, &layout, &state, &loss, param, &mut lin);
             cost = lin.cost;
             normal.build(&layout, &lin);
         } else {

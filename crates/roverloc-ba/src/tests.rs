@@ -542,3 +542,41 @@ fn invalid_input_is_an_error() {
     let p = scene(3, 10, 0.0, 52);
     assert!(covariance(&p, &CovarianceOptions::default()).is_err());
 }
+
+#[test]
+fn angle_axis_parameterization_reaches_the_same_minimum_with_priors() {
+    // Gauge fixed by pose priors, so the minimum is unique: both parameterizations (and their
+    // prior Jacobians mapped by the chain rule) must end at the same cost and poses.
+    let (_, base) = gauge_fixed_scene(0.5, 31);
+    let mut ends = Vec::new();
+    for kind in [
+        PoseParameterization::RightSe3,
+        PoseParameterization::AngleAxisTranslation,
+    ] {
+        let mut p = base.clone();
+        perturb(&mut p, 0.01, 0.05, 32);
+        let s = solve(
+            &mut p,
+            &SolverOptions {
+                pose_parameterization: kind,
+                function_tolerance: 1e-15,
+                max_iterations: 200,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            s.final_cost < s.initial_cost * 1e-2,
+            "{kind:?}: {} -> {} ({:?})",
+            s.initial_cost,
+            s.final_cost,
+            s.termination
+        );
+        ends.push((s.final_cost, p));
+    }
+    let (c0, p0) = &ends[0];
+    let (c1, p1) = &ends[1];
+    assert!((c0 - c1).abs() <= 1e-9 * c0, "costs {c0} vs {c1}");
+    let d = rms_pose_error(p0, p1);
+    assert!(d < 1e-6, "poses differ by {d:e}");
+}

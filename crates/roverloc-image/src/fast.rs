@@ -5,8 +5,9 @@
 //! Method: Rosten & Drummond 2006 ("Machine learning for high-speed corner detection",
 //! ECCV): pixel `p` is a corner when at least 9 contiguous pixels of the radius-3 circle are
 //! all brighter than `I(p) + t` or all darker than `I(p) − t`. The high-speed test rejects
-//! `p` first unless two of the four compass pixels (1, 5, 9, 13) pass, which every arc of 9
-//! contains. The score is the largest `t` for which `p` stays a corner (OpenCV's score):
+//! `p` first unless one of the antipodal pixels 1/9 and one of 5/13 pass on the same side
+//! (every arc of 9 holds one of each pair), then unless two of the four compass pixels
+//! (1, 5, 9, 13) pass, which every arc of 9 contains. The score is the largest `t` for which `p` stays a corner (OpenCV's score):
 //! `max over arcs of 9 of the smallest |I(c) − I(p)|` in the arc's direction. Corners are then
 //! kept where the score is a strict 3 × 3 maximum (ties: first in raster order).
 //! Written here rather than taken from imageproc 0.27: the test is forty lines, it works on
@@ -77,13 +78,22 @@ pub struct FastCorner {
 /// is not a corner. The caller keeps `(x, y)` at least 3 pixels inside.
 #[inline]
 pub fn fast9_score(img: &GrayF32, x: u32, y: u32, t: f32) -> f32 {
-    let w = img.width() as i64;
+    let w = img.width() as usize;
     let data = img.data();
-    let c = y as i64 * w + x as i64;
-    let p = data[c as usize];
+    let c = y as usize * w + x as usize;
+    let p = data[c];
+    let rows = [
+        &data[c - 3 * w - 3..c - 3 * w + 4],
+        &data[c - 2 * w - 3..c - 2 * w + 4],
+        &data[c - w - 3..c - w + 4],
+        &data[c - 3..c + 4],
+        &data[c + w - 3..c + w + 4],
+        &data[c + 2 * w - 3..c + 2 * w + 4],
+        &data[c + 3 * w - 3..c + 3 * w + 4],
+    ];
     let at = |k: usize| {
         let (dx, dy) = CIRCLE[k];
-        data[(c + i64::from(dy) * w + i64::from(dx)) as usize] - p
+        rows[(dy + 3) as usize][(dx + 3) as usize] - p
     };
     // High-speed test on the compass pixels.
     let compass = [at(0), at(4), at(8), at(12)];
@@ -93,19 +103,36 @@ pub fn fast9_score(img: &GrayF32, x: u32, y: u32, t: f32) -> f32 {
         return 0.0;
     }
     let mut d = [0.0f32; 16];
+    let (mut bright_mask, mut dark_mask) = (0u32, 0u32);
     for (k, o) in d.iter_mut().enumerate() {
         *o = at(k);
+        bright_mask |= u32::from(*o > t) << k;
+        dark_mask |= u32::from(*o < -t) << k;
     }
-    let mut best = 0.0f32;
-    for start in 0..16 {
-        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for i in 0..9 {
-            let v = d[(start + i) % 16];
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
-        // Arc all brighter by at least `lo`, or all darker by at least `−hi`.
-        best = best.max(lo).max(-hi);
+    // The segment test on bit masks: is there a cyclic run of 9 set bits?
+    let has_run9 = |m: u32| {
+        let m = m | (m << 16);
+        let r2 = m & (m >> 1);
+        let r4 = r2 & (r2 >> 2);
+        let r8 = r4 & (r4 >> 4);
+        r8 & (m >> 8) != 0
+    };
+    // A bright and a dark arc of 9 cannot coexist on 16 pixels, so the score is the best arc
+    // minimum of the one side that has an arc (of −d for dark): a cyclic sliding minimum of
+    // width 9 built from widths 2, 4, 8.
+    let side = if has_run9(bright_mask) {
+        1.0
+    } else if has_run9(dark_mask) {
+        -1.0
+    } else {
+        return 0.0;
+    };
+    let v: [f32; 16] = std::array::from_fn(|k| side * d[k]);
+    let m2: [f32; 16] = std::array::from_fn(|k| v[k].min(v[(k + 1) % 16]));
+    let m4: [f32; 16] = std::array::from_fn(|k| m2[k].min(m2[(k + 2) % 16]));
+    let mut best = f32::NEG_INFINITY;
+    for k in 0..16 {
+        best = best.max(m4[k].min(m4[(k + 4) % 16]).min(v[(k + 8) % 16]));
     }
     if best > t { best } else { 0.0 }
 }
@@ -126,53 +153,76 @@ pub fn detect_fast(img: &GrayF32, opts: &FastOptions) -> Result<Vec<FastCorner>,
         return Ok(Vec::new());
     }
     let t = opts.threshold / 255.0;
-    // Scores on the interior (0 elsewhere).
-    let scores: Vec<Vec<f32>> = (0..h)
+    let (wu, hu) = (w as usize, h as usize);
+    let data = img.data();
+    // Scores on the interior (0 elsewhere), rows in parallel. The antipodal pre-test: every arc
+    // of 9 holds one of pixels 0/8 and one of 4/12 (and, for a corner, on the same side).
+    let mut scores = vec![0.0f32; wu * hu];
+    scores[3 * wu..(hu - 3) * wu]
+        .par_chunks_mut(wu)
+        .enumerate()
+        .for_each(|(r, row)| {
+            let y = r + 3;
+            let up = &data[(y - 3) * wu..(y - 2) * wu];
+            let mid = &data[y * wu..(y + 1) * wu];
+            let down = &data[(y + 3) * wu..(y + 4) * wu];
+            for x in 3..wu - 3 {
+                let p = mid[x];
+                let (d0, d8) = (up[x] - p, down[x] - p);
+                let bright1 = d0 > t || d8 > t;
+                let dark1 = d0 < -t || d8 < -t;
+                if !(bright1 || dark1) {
+                    continue;
+                }
+                let (d4, d12) = (mid[x + 3] - p, mid[x - 3] - p);
+                let bright = bright1 && (d4 > t || d12 > t);
+                let dark = dark1 && (d4 < -t || d12 < -t);
+                if !(bright || dark) {
+                    continue;
+                }
+                row[x] = fast9_score(img, x as u32, y as u32, t);
+            }
+        });
+    // 3 × 3 non-maximum suppression, rows in parallel, concatenated in raster order.
+    let rows: Vec<Vec<FastCorner>> = (3..hu - 3)
         .into_par_iter()
         .map(|y| {
-            (0..w)
-                .map(|x| {
-                    if x < 3 || y < 3 || x + 3 >= w || y + 3 >= h {
-                        0.0
-                    } else {
-                        fast9_score(img, x, y, t)
+            let mut v = Vec::new();
+            for x in 3..wu - 3 {
+                let s = scores[y * wu + x];
+                if s <= 0.0 {
+                    continue;
+                }
+                let keep = !opts.nonmax || {
+                    let mut m = true;
+                    'n: for dy in -1isize..=1 {
+                        for dx in -1isize..=1 {
+                            if dx == 0 && dy == 0 {
+                                continue;
+                            }
+                            let u = scores
+                                [(y as isize + dy) as usize * wu + (x as isize + dx) as usize];
+                            let earlier = dy < 0 || (dy == 0 && dx < 0);
+                            if u > s || (earlier && u == s) {
+                                m = false;
+                                break 'n;
+                            }
+                        }
                     }
-                })
-                .collect()
+                    m
+                };
+                if keep {
+                    v.push(FastCorner {
+                        x: x as u32,
+                        y: y as u32,
+                        score: s * 255.0,
+                    });
+                }
+            }
+            v
         })
         .collect();
-    let mut out = Vec::new();
-    for y in 3..h - 3 {
-        for x in 3..w - 3 {
-            let s = scores[y as usize][x as usize];
-            if s <= 0.0 {
-                continue;
-            }
-            let keep = !opts.nonmax || {
-                let mut m = true;
-                for dy in -1i32..=1 {
-                    for dx in -1i32..=1 {
-                        if dx == 0 && dy == 0 {
-                            continue;
-                        }
-                        let u = scores[(y as i32 + dy) as usize][(x as i32 + dx) as usize];
-                        let earlier = dy < 0 || (dy == 0 && dx < 0);
-                        if u > s || (earlier && u == s) {
-                            m = false;
-                        }
-                    }
-                }
-                m
-            };
-            if keep {
-                out.push(FastCorner {
-                    x,
-                    y,
-                    score: s * 255.0,
-                });
-            }
-        }
-    }
+    let mut out: Vec<FastCorner> = rows.into_iter().flatten().collect();
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
     if opts.max_corners > 0 {
         out.truncate(opts.max_corners);

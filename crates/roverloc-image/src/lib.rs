@@ -31,6 +31,7 @@ pub mod klt;
 pub mod lsm;
 pub mod matching;
 pub mod ncc;
+pub mod orb;
 pub mod pyramid;
 pub mod rectify;
 pub mod remap;

@@ -132,6 +132,59 @@ fn shifted_and_rotated_copies_give_matches_consistent_with_the_transform() {
 }
 
 #[test]
+fn orb_matches_of_a_rotated_copy_are_consistent_with_the_rotation() {
+    let dir = scratch("orb");
+    let a = dir.join("a.png");
+    write_image(&a, |x, y| (x, y));
+    let (c, s) = (12f64.to_radians().cos(), 12f64.to_radians().sin());
+    let (cx, cy) = (99.5, 79.5);
+    let b = dir.join("b.png");
+    write_image(&b, |x, y| {
+        let (dx, dy) = (x - cx, y - cy);
+        (cx + c * dx + s * dy, cy - s * dx + c * dy)
+    });
+    let out = dir.join("orb.csv");
+    let run = bin()
+        .arg("match")
+        .arg(&a)
+        .arg(&b)
+        .args([
+            "--detector",
+            "orb",
+            "--max-features",
+            "300",
+            "--json",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let j: Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(j["detector"], "orb");
+    let (_, rows) = read_matches(&out);
+    assert!(rows.len() >= 15, "{j}");
+    let good = rows
+        .iter()
+        .filter(|r| {
+            let (dx, dy) = (r[0] - cx, r[1] - cy);
+            let (u, v) = (cx + c * dx - s * dy, cy + s * dx + c * dy);
+            (u - r[2]).hypot(v - r[3]) < 2.5
+        })
+        .count();
+    assert!(
+        good as f64 >= 0.9 * rows.len() as f64,
+        "{good} of {}",
+        rows.len()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn black_images_give_no_matches_and_succeed() {
     let dir = scratch("black");
     let a = dir.join("black.png");

@@ -18,7 +18,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use roverloc_ba::io::bal::{encode_bal, read_bal};
-use roverloc_ba::{LinearSolver, Loss, SolverOptions, solve};
+use roverloc_ba::{LinearSolver, Loss, PoseParameterization, SolverOptions, solve};
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -47,6 +47,15 @@ enum SolverArg {
     Sparse,
 }
 
+/// Pose-block parameterization.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ParamArg {
+    /// Additive on the BAL angle-axis vector and translation (Ceres's BAL setup, same LM path).
+    AngleAxis,
+    /// Right perturbation `T·exp(δ)` on SE(3) (roverloc's convention).
+    Se3,
+}
+
 /// Arguments of `roverloc ba`.
 #[derive(Args, Debug)]
 #[command(
@@ -73,6 +82,9 @@ pub struct BaArgs {
     /// Reduced camera system solver.
     #[arg(long, value_enum, default_value = "auto")]
     linear_solver: SolverArg,
+    /// Pose-block parameterization of the LM steps.
+    #[arg(long, value_enum, default_value = "angle-axis")]
+    parameterization: ParamArg,
     /// Print a machine-readable summary (one JSON object) on stdout.
     #[arg(long)]
     json: bool,
@@ -94,6 +106,10 @@ pub fn run(args: &BaArgs) -> Result<ExitCode> {
         LossArg::SoftL1 => Loss::SoftL1(a),
     };
     let options = SolverOptions {
+        pose_parameterization: match args.parameterization {
+            ParamArg::AngleAxis => PoseParameterization::AngleAxisTranslation,
+            ParamArg::Se3 => PoseParameterization::RightSe3,
+        },
         max_iterations: args.max_iterations,
         loss,
         num_threads: args.threads,
@@ -128,6 +144,7 @@ pub fn run(args: &BaArgs) -> Result<ExitCode> {
             "termination": summary.termination,
             "linear_solver": summary.linear_solver,
             "reduced_unknowns": summary.reduced_unknowns,
+            "parameterization": options.pose_parameterization,
             "threads": args.threads,
             "read_s": read_s,
             "solve_s": summary.time_s,

@@ -1,9 +1,13 @@
-//! `roverloc features`: SIFT keypoints of an image as CSV.
+//! `roverloc features`: SIFT (or ORB) keypoints of an image as CSV.
 //!
 //! ```text
 //! roverloc features left.png --out left.features.csv --json
 //! roverloc features left.png --max 2000 > left.features.csv
+//! roverloc features left.png --detector orb --max 2000 --out left.orb.csv
 //! ```
+//!
+//! With `--detector orb` the same columns hold the ORB keypoint: `scale` is half the patch
+//! size in level-0 pixels, `response` the Harris response, `octave` the pyramid level.
 //!
 //! Columns: `x,y,scale,orientation_deg,response,octave` — level-0 pixels with `(0, 0)` the
 //! centre of the top-left pixel, `scale` the keypoint σ in pixels (OpenCV's `size` is 2σ),
@@ -18,6 +22,7 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::Args;
 use roverloc_image::io::read_gray;
+use roverloc_image::orb::{OrbFeatures, OrbOptions, orb};
 use roverloc_image::sift::{SiftFeatures, SiftOptions, sift};
 use serde_json::json;
 
@@ -34,7 +39,10 @@ pub struct FeaturesArgs {
     /// Output CSV; without it the CSV goes to stdout (unless --json).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Keep at most N keypoints, the strongest (0: all).
+    /// Detector: `sift` or `orb`.
+    #[arg(long, value_enum, default_value = "sift")]
+    detector: super::matching::DetectorArg,
+    /// Keep at most N keypoints, the strongest (0: all for SIFT, 2000 for ORB).
     #[arg(long, default_value_t = 0)]
     max: usize,
     /// SIFT contrast threshold (OpenCV's 0.04; divided by the 3 layers per octave).
@@ -80,6 +88,24 @@ pub fn features_csv(f: &SiftFeatures) -> String {
     s
 }
 
+/// ORB keypoints as CSV, in the columns of [`features_csv`] (module docs).
+pub fn orb_features_csv(f: &OrbFeatures) -> String {
+    let mut s = String::from("x,y,scale,orientation_deg,response,octave\n");
+    for k in &f.keypoints {
+        let _ = writeln!(
+            s,
+            "{:.3},{:.3},{:.4},{:.3},{:.6e},{}",
+            k.x,
+            k.y,
+            0.5 * k.size,
+            k.angle.to_degrees(),
+            k.response,
+            k.level
+        );
+    }
+    s
+}
+
 /// Runs `roverloc features`.
 ///
 /// # Errors
@@ -88,22 +114,38 @@ pub fn run(args: &FeaturesArgs) -> Result<ExitCode> {
     let t0 = Instant::now();
     let (img, _) = read_gray(&args.image)?;
     let t_read = t0.elapsed().as_secs_f64();
-    let opts = sift_options(
-        args.max,
-        args.contrast_threshold,
-        args.edge_threshold,
-        args.no_upsample,
-    );
     let t1 = Instant::now();
-    let f = sift(&img, &opts)?;
+    let (n, csv) = match args.detector {
+        super::matching::DetectorArg::Sift => {
+            let opts = sift_options(
+                args.max,
+                args.contrast_threshold,
+                args.edge_threshold,
+                args.no_upsample,
+            );
+            let f = sift(&img, &opts)?;
+            (f.len(), features_csv(&f))
+        }
+        super::matching::DetectorArg::Orb => {
+            let opts = OrbOptions {
+                max_features: if args.max == 0 {
+                    super::matching::ORB_DEFAULT_FEATURES
+                } else {
+                    args.max
+                },
+                ..OrbOptions::default()
+            };
+            let f = orb(&img, &opts)?;
+            (f.len(), orb_features_csv(&f))
+        }
+    };
     let t_sift = t1.elapsed().as_secs_f64();
-    let csv = features_csv(&f);
     match &args.out {
         Some(p) => write_atomic(p, csv.as_bytes())?,
         None if !args.json => out!("{csv}"),
         None => {}
     }
-    if f.is_empty() {
+    if n == 0 {
         eprintln!("{}: no features found", args.image.display());
     }
     if args.json {
@@ -113,7 +155,8 @@ pub fn run(args: &FeaturesArgs) -> Result<ExitCode> {
                 "image": args.image.display().to_string(),
                 "width": img.width(),
                 "height": img.height(),
-                "features": f.len(),
+                "detector": format!("{:?}", args.detector).to_lowercase(),
+                "features": n,
                 "out": args.out.as_ref().map(|p| p.display().to_string()),
                 "time_read_s": t_read,
                 "time_sift_s": t_sift,

@@ -1,14 +1,15 @@
-//! `roverloc match`: SIFT on two images, ratio test and mutual check, and geometric
+//! `roverloc match`: SIFT (or ORB) on two images, ratio test and mutual check, and geometric
 //! verification (fundamental matrix or homography, LO-RANSAC), writing the verified matches.
 //!
 //! ```text
 //! roverloc match left.png right.png --out matches.csv --draw matches.png --json
 //! roverloc match a.png b.png --out m.csv --model homography --threshold-px 2
+//! roverloc match a.png b.png --out m.csv --detector orb --max-features 2000
 //! ```
 //!
 //! The CSV starts with `x1,y1,x2,y2` (pixels, `(0, 0)` the centre of the top-left pixel), then
-//! `distance,ratio,residual_px` (descriptor distance, Lowe ratio, Sampson distance or transfer
-//! error). No verified matches is a result, not a failure: the CSV then has only its header,
+//! `distance,ratio,residual_px` (descriptor distance — L2 for SIFT, Hamming bits for ORB —,
+//! Lowe ratio, Sampson distance or transfer error). No verified matches is a result, not a failure: the CSV then has only its header,
 //! a message goes to stderr and the exit code is 0. Outputs are written atomically.
 
 use std::fmt::Write as _;
@@ -20,7 +21,8 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use roverloc_image::GrayF32;
 use roverloc_image::io::{read_gray, write_png_rgb8};
-use roverloc_image::matching::{MatchOptions, match_l2};
+use roverloc_image::matching::{Match, MatchOptions, match_descriptors, match_l2};
+use roverloc_image::orb::{OrbOptions, orb};
 use roverloc_image::sift::sift;
 use roverloc_image::verify::{GeometricModel, VerifyOptions, verify_matches};
 use serde_json::json;
@@ -36,6 +38,18 @@ enum ModelArg {
     /// Homography (planar scene, pure rotation).
     Homography,
 }
+
+/// Feature detector and descriptor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DetectorArg {
+    /// SIFT (scale-invariant, float descriptors; the quality choice).
+    Sift,
+    /// ORB (oriented FAST + rotated BRIEF, binary descriptors; the speed choice).
+    Orb,
+}
+
+/// ORB's feature budget when `--max-features` is 0.
+pub const ORB_DEFAULT_FEATURES: usize = 2000;
 
 /// Arguments of `roverloc match`.
 #[derive(Args, Debug)]
@@ -65,7 +79,10 @@ pub struct MatchArgs {
     /// Geometric model of the verification.
     #[arg(long, value_enum, default_value_t = ModelArg::Fundamental)]
     model: ModelArg,
-    /// Keep at most N SIFT features per image, the strongest (0: all).
+    /// Detector and descriptor.
+    #[arg(long, value_enum, default_value_t = DetectorArg::Sift)]
+    detector: DetectorArg,
+    /// Keep at most N features per image, the strongest (0: all for SIFT, 2000 for ORB).
     #[arg(long, default_value_t = 0)]
     max_features: usize,
     /// Do not upsample the images ×2 before SIFT detection.
@@ -94,29 +111,49 @@ pub fn run(args: &MatchArgs) -> Result<ExitCode> {
     let (img1, _) = read_gray(&args.left)?;
     let (img2, _) = read_gray(&args.right)?;
     let t_read = t_total.elapsed().as_secs_f64();
-    let sopts = sift_options(args.max_features, 0.04, 10.0, args.no_upsample);
-    let t = Instant::now();
-    let f1 = sift(&img1, &sopts)?;
-    let t_sift1 = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let f2 = sift(&img2, &sopts)?;
-    let t_sift2 = t.elapsed().as_secs_f64();
-    let t = Instant::now();
     let mopts = MatchOptions {
         ratio: args.ratio,
         mutual: !args.no_mutual,
         ..MatchOptions::default()
     };
-    let putative = match_l2(&f1.descriptors, &f2.descriptors, &mopts);
-    let t_match = t.elapsed().as_secs_f64();
-    let x1: Vec<[f64; 2]> = putative
-        .iter()
-        .map(|m| [f1.keypoints[m.query].x, f1.keypoints[m.query].y])
-        .collect();
-    let x2: Vec<[f64; 2]> = putative
-        .iter()
-        .map(|m| [f2.keypoints[m.train].x, f2.keypoints[m.train].y])
-        .collect();
+    let detected = match args.detector {
+        DetectorArg::Sift => {
+            let sopts = sift_options(args.max_features, 0.04, 10.0, args.no_upsample);
+            detect_and_match(
+                || sift(&img1, &sopts),
+                || sift(&img2, &sopts),
+                |f| f.keypoints.iter().map(|k| [k.x, k.y]).collect(),
+                |a, b| match_l2(&a.descriptors, &b.descriptors, &mopts),
+            )?
+        }
+        DetectorArg::Orb => {
+            let oopts = OrbOptions {
+                max_features: if args.max_features == 0 {
+                    ORB_DEFAULT_FEATURES
+                } else {
+                    args.max_features
+                },
+                ..OrbOptions::default()
+            };
+            detect_and_match(
+                || orb(&img1, &oopts),
+                || orb(&img2, &oopts),
+                |f| f.keypoints.iter().map(|k| [k.x, k.y]).collect(),
+                |a, b| match_descriptors(&a.descriptors, &b.descriptors, &mopts),
+            )?
+        }
+    };
+    let Detected {
+        n1,
+        n2,
+        putative,
+        t_detect1: t_sift1,
+        t_detect2: t_sift2,
+        t_match,
+    } = detected.0;
+    let (pts1, pts2) = detected.1;
+    let x1: Vec<[f64; 2]> = putative.iter().map(|m| pts1[m.query]).collect();
+    let x2: Vec<[f64; 2]> = putative.iter().map(|m| pts2[m.train]).collect();
     let vopts = VerifyOptions {
         model: match args.model {
             ModelArg::Fundamental => GeometricModel::Fundamental,
@@ -157,8 +194,8 @@ pub fn run(args: &MatchArgs) -> Result<ExitCode> {
             "no verified matches between {} and {} ({} and {} features, {} putative{})",
             args.left.display(),
             args.right.display(),
-            f1.len(),
-            f2.len(),
+            n1,
+            n2,
             putative.len(),
             note.as_deref()
                 .map(|n| format!("; {n}"))
@@ -172,8 +209,9 @@ pub fn run(args: &MatchArgs) -> Result<ExitCode> {
             json!({
                 "left": args.left.display().to_string(),
                 "right": args.right.display().to_string(),
-                "features1": f1.len(),
-                "features2": f2.len(),
+                "detector": format!("{:?}", args.detector).to_lowercase(),
+                "features1": n1,
+                "features2": n2,
                 "putative": putative.len(),
                 "verified": verified.len(),
                 "inlier_ratio": if putative.is_empty() { 0.0 } else { verified.len() as f64 / putative.len() as f64 },
@@ -191,6 +229,53 @@ pub fn run(args: &MatchArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Counts and times of the detection and matching stage.
+struct Detected {
+    n1: usize,
+    n2: usize,
+    putative: Vec<Match>,
+    t_detect1: f64,
+    t_detect2: f64,
+    t_match: f64,
+}
+
+/// Positions of the features of both images.
+type Positions = (Vec<[f64; 2]>, Vec<[f64; 2]>);
+
+/// Detects features in both images (timed separately), matches them, and returns the counts,
+/// the putative matches and the feature positions.
+fn detect_and_match<F, E>(
+    detect1: impl FnOnce() -> Result<F, E>,
+    detect2: impl FnOnce() -> Result<F, E>,
+    positions: impl Fn(&F) -> Vec<[f64; 2]>,
+    matcher: impl FnOnce(&F, &F) -> Vec<Match>,
+) -> Result<(Detected, Positions)>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    let t = Instant::now();
+    let f1 = detect1()?;
+    let t_detect1 = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let f2 = detect2()?;
+    let t_detect2 = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let putative = matcher(&f1, &f2);
+    let t_match = t.elapsed().as_secs_f64();
+    let (p1, p2) = (positions(&f1), positions(&f2));
+    Ok((
+        Detected {
+            n1: p1.len(),
+            n2: p2.len(),
+            putative,
+            t_detect1,
+            t_detect2,
+            t_match,
+        },
+        (p1, p2),
+    ))
 }
 
 /// Side-by-side RGB image of the two grey images (left at x = 0, right at x = w₁), with a
