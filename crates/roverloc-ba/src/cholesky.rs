@@ -1,4 +1,5 @@
-//! Cholesky solution of the reduced camera system `S x = b` (see `schur.rs`), dense or sparse.
+//! Cholesky solution of the reduced camera system `S x = b` (see `schur.rs`), dense or sparse
+//! (or, as a third option, preconditioned CG from `pcg.rs` behind the same interface).
 //!
 //! - **Dense**: `S` is scattered into a column-major matrix and factored by faer's dense `LLᵀ`.
 //!   Right for small systems (a few hundred unknowns: 49 BAL cameras are 441).
@@ -20,6 +21,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Side};
 
 use crate::layout::Layout;
+use crate::pcg::{Pcg, PcgOptions};
 
 /// Which factorisation of the reduced camera system to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
@@ -32,6 +34,8 @@ pub enum LinearSolver {
     Dense,
     /// Sparse `LLᵀ` with a reused symbolic factorisation.
     Sparse,
+    /// Conjugate gradients with the block-Jacobi preconditioner (`pcg.rs`).
+    Iterative,
 }
 
 /// A factored-and-solved reduced system, keeping whatever can be reused.
@@ -49,6 +53,8 @@ pub(crate) enum RcsSolver {
         values: Vec<f64>,
         symbolic: Option<SymbolicLlt<usize>>,
     },
+    /// Not a factorisation: preconditioned CG (`pcg.rs`).
+    Iterative(Pcg),
 }
 
 /// A numeric factorisation, for repeated solves (covariance recovery).
@@ -125,9 +131,16 @@ impl RcsSolver {
         }
     }
 
-    /// Factors `S` (block values `s`, layout order).
+    /// The iterative solver (`pcg.rs`).
+    pub(crate) fn iterative(layout: &Layout, options: PcgOptions) -> Self {
+        RcsSolver::Iterative(Pcg::new(layout, options))
+    }
+
+    /// Factors `S` (block values `s`, layout order); `None` for the iterative solver, which
+    /// has no factor.
     pub(crate) fn factor(&mut self, s: &[f64]) -> Option<Factor> {
         match self {
+            RcsSolver::Iterative(_) => None,
             RcsSolver::Dense { n, scatter } => {
                 let mut m = Mat::<f64>::zeros(*n, *n);
                 for &(i, k, p) in scatter.iter() {
@@ -172,6 +185,9 @@ impl RcsSolver {
 
     /// Solves `S x = rhs`.
     pub(crate) fn solve(&mut self, s: &[f64], rhs: &[f64]) -> Option<Vec<f64>> {
+        if let RcsSolver::Iterative(pcg) = self {
+            return pcg.solve(s, rhs);
+        }
         let f = self.factor(s)?;
         let mut b = Mat::<f64>::from_fn(rhs.len(), 1, |i, _| rhs[i]);
         f.solve_in_place(&mut b);

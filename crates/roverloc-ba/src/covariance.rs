@@ -1,5 +1,6 @@
 //! Precision of a bundle adjustment: the variance factor σ̂0² and the marginal covariances of
-//! the camera-side variables (pose blocks, intrinsics).
+//! the camera-side variables (pose blocks, intrinsics) and, on request, of the points
+//! ([`point_covariances`]).
 //!
 //! Problem: the a-posteriori covariance of the estimate, `Σ̂ = σ̂0² (JᵀJ)⁻¹` (seed 002 eqs.
 //! 14–15), for the camera blocks only, without inverting the full normal matrix.
@@ -21,9 +22,9 @@
 //! still meaningful with `scale_by_variance_factor: false`).
 
 use faer::Mat;
-use nalgebra::{DMatrix, Matrix6};
+use nalgebra::{DMatrix, Matrix3, Matrix6};
 
-use crate::cholesky::RcsSolver;
+use crate::cholesky::{Factor, RcsSolver};
 use crate::evaluate::{self, Linearization, State};
 use crate::layout::{Layout, opt};
 use crate::loss::Loss;
@@ -83,15 +84,19 @@ pub struct Precision {
     pub intrinsics: Vec<Option<DMatrix<f64>>>,
 }
 
-/// Marginal covariances of the pose and intrinsics blocks at the problem's current parameters
-/// (normally the solution of [`crate::solve`]).
-///
-/// # Errors
-/// See [`CovarianceError`].
-pub fn covariance<M: CameraModel>(
+/// The undamped reduced system at the problem's parameters, factored, with σ̂0².
+struct AtSolution {
+    layout: Layout,
+    normal: Normal,
+    variance_factor: f64,
+    redundancy: i64,
+    factor: Factor,
+}
+
+fn at_solution<M: CameraModel>(
     problem: &Problem<M>,
     options: &CovarianceOptions,
-) -> Result<Precision, CovarianceError> {
+) -> Result<AtSolution, CovarianceError> {
     problem.validate()?;
     faer::set_global_parallelism(faer::Par::Seq);
     let layout = Layout::new(problem);
@@ -125,9 +130,91 @@ pub fn covariance<M: CameraModel>(
     } else {
         1.0
     };
-    let nc = layout.n_cam_scalar;
-    let mut rcs = RcsSolver::new(&layout, nc > 600);
+    let mut rcs = RcsSolver::new(&layout, layout.n_cam_scalar > 600);
     let factor = rcs.factor(&normal.s).ok_or(CovarianceError::Singular)?;
+    Ok(AtSolution {
+        layout,
+        normal,
+        variance_factor,
+        redundancy,
+        factor,
+    })
+}
+
+/// Marginal 3×3 covariances of the points (`None` for constant points), with the variance
+/// factor of [`covariance`]:
+///
+/// ```text
+/// Σ_p = σ̂0² (V⁻¹ + Gᵀ S⁻¹ G),   G = W V⁻¹   (the point's column of the Schur elimination)
+/// ```
+///
+/// One solve with the factor of `S` per point (3 right-hand sides), so meant for station-sized
+/// blocks (tens of cameras, thousands of points), not for city-scale problems.
+///
+/// # Errors
+/// See [`CovarianceError`].
+pub fn point_covariances<M: CameraModel>(
+    problem: &Problem<M>,
+    options: &CovarianceOptions,
+) -> Result<Vec<Option<Matrix3<f64>>>, CovarianceError> {
+    let AtSolution {
+        layout,
+        normal,
+        variance_factor,
+        factor,
+        ..
+    } = at_solution(problem, options)?;
+    let nc = layout.n_cam_scalar;
+    let mut per_var = Vec::with_capacity(layout.n_var_points);
+    for j in 0..layout.n_var_points {
+        let mut g = Mat::<f64>::zeros(nc, 3);
+        for &o in &layout.vpoint_obs[layout.vpoint_obs_ptr[j]..layout.vpoint_obs_ptr[j + 1]] {
+            for &e in &layout.obs_entries[o as usize] {
+                let Some(e) = opt(e) else { continue };
+                let v = layout.entry_var[e] as usize;
+                let (off, d) = (layout.entry_fg_offset[e], layout.var_dim[v]);
+                for i in 0..d {
+                    for k in 0..3 {
+                        g[(layout.var_offset[v] + i, k)] += normal.g[off + 3 * i + k];
+                    }
+                }
+            }
+        }
+        let mut x = g.clone();
+        factor.solve_in_place(&mut x);
+        let gtx = g.transpose() * &x;
+        let c = Matrix3::from_fn(|i, k| {
+            (normal.vinv[j][(i, k)] + 0.5 * (gtx[(i, k)] + gtx[(k, i)])) * variance_factor
+        });
+        if !c.iter().all(|v| v.is_finite()) {
+            return Err(CovarianceError::Singular);
+        }
+        per_var.push(c);
+    }
+    Ok(layout
+        .point_var
+        .iter()
+        .map(|&v| opt(v).map(|v| per_var[v]))
+        .collect())
+}
+
+/// Marginal covariances of the pose and intrinsics blocks at the problem's current parameters
+/// (normally the solution of [`crate::solve`]).
+///
+/// # Errors
+/// See [`CovarianceError`].
+pub fn covariance<M: CameraModel>(
+    problem: &Problem<M>,
+    options: &CovarianceOptions,
+) -> Result<Precision, CovarianceError> {
+    let AtSolution {
+        layout,
+        variance_factor,
+        redundancy,
+        factor,
+        ..
+    } = at_solution(problem, options)?;
+    let nc = layout.n_cam_scalar;
     // Columns of S⁻¹ for every variable, solved a block at a time.
     let mut block_cov: Vec<DMatrix<f64>> = Vec::with_capacity(layout.var_dim.len());
     for (a, &d) in layout.var_dim.iter().enumerate() {

@@ -16,6 +16,7 @@
 //! | `evaluate` | residuals and Jacobians over all blocks (rayon) |
 //! | `schur` | point elimination and back-substitution |
 //! | `cholesky` | dense / sparse (reused symbolic) factorisation of the reduced system |
+//! | `pcg` | block-Jacobi preconditioned conjugate gradients on the reduced system (option) |
 //! | [`parameterization`] | how a step perturbs a pose block (right SE(3) or additive angle-axis) |
 //! | `lm` | the Levenberg–Marquardt loop ([`solve`], [`SolverOptions`], [`Summary`]) |
 //! | [`mod@covariance`] | σ̂0² and marginal camera covariances from the inverse Schur complement |
@@ -60,6 +61,7 @@ mod layout;
 mod lm;
 pub mod loss;
 pub mod parameterization;
+mod pcg;
 pub mod problem;
 pub mod residual;
 mod schur;
@@ -69,10 +71,13 @@ mod testing;
 mod tests;
 
 pub use cholesky::LinearSolver;
-pub use covariance::{CovarianceError, CovarianceOptions, Precision, covariance};
+pub use covariance::{
+    CovarianceError, CovarianceOptions, Precision, covariance, point_covariances,
+};
 pub use lm::{IterationSummary, SolveError, SolverOptions, Summary, Termination, solve};
 pub use loss::Loss;
 pub use parameterization::PoseParameterization;
+pub use pcg::PcgOptions;
 pub use problem::{
     Camera, Intrinsics, Observation, Point, PoseBlock, PosePrior, Problem, ProblemError,
 };

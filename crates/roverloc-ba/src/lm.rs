@@ -32,6 +32,7 @@ use crate::evaluate::{self, Linearization, State};
 use crate::layout::{Layout, opt};
 use crate::loss::Loss;
 use crate::parameterization::{self, PoseParameterization};
+use crate::pcg::PcgOptions;
 use crate::problem::{Problem, ProblemError};
 use crate::residual::CameraModel;
 use crate::schur::Normal;
@@ -69,6 +70,8 @@ pub struct SolverOptions {
     pub num_threads: usize,
     /// Local parameterization of the pose blocks (`parameterization.rs`).
     pub pose_parameterization: PoseParameterization,
+    /// Tolerance and iteration cap of [`LinearSolver::Iterative`].
+    pub pcg: PcgOptions,
 }
 
 impl Default for SolverOptions {
@@ -89,6 +92,7 @@ impl Default for SolverOptions {
             dense_max_unknowns: 600,
             num_threads: 0,
             pose_parameterization: PoseParameterization::RightSe3,
+            pcg: PcgOptions::default(),
         }
     }
 }
@@ -320,12 +324,17 @@ fn solve_inner<M: CameraModel>(
 ) -> Result<Summary, SolveError> {
     let t0 = Instant::now();
     let layout = Layout::new(problem);
-    let sparse = match options.linear_solver {
-        LinearSolver::Dense => false,
-        LinearSolver::Sparse => true,
-        LinearSolver::Auto => layout.n_cam_scalar > options.dense_max_unknowns,
+    let used_solver = match options.linear_solver {
+        LinearSolver::Auto if layout.n_cam_scalar > options.dense_max_unknowns => {
+            LinearSolver::Sparse
+        }
+        LinearSolver::Auto => LinearSolver::Dense,
+        other => other,
     };
-    let mut rcs = RcsSolver::new(&layout, sparse);
+    let mut rcs = match used_solver {
+        LinearSolver::Iterative => RcsSolver::iterative(&layout, options.pcg),
+        other => RcsSolver::new(&layout, other == LinearSolver::Sparse),
+    };
     let loss = options.loss;
     let param = options.pose_parameterization;
     let mut state = State::from_problem(problem);
@@ -451,11 +460,7 @@ fn solve_inner<M: CameraModel>(
         iterations,
         successful_steps,
         termination,
-        linear_solver: if sparse {
-            LinearSolver::Sparse
-        } else {
-            LinearSolver::Dense
-        },
+        linear_solver: used_solver,
         reduced_unknowns: layout.n_cam_scalar,
         unknowns: n_unknowns,
         residuals: 2 * problem.observations.len() + 6 * problem.pose_priors.len(),

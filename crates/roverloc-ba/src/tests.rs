@@ -145,7 +145,11 @@ fn rms_pose_error(a: &Problem<BalCamera>, b: &Problem<BalCamera>) -> f64 {
 fn converges_on_noise_free_scene_dense_and_sparse() {
     let truth = scene(5, 30, 0.0, 1);
     let mut results = Vec::new();
-    for solver in [LinearSolver::Dense, LinearSolver::Sparse] {
+    for solver in [
+        LinearSolver::Dense,
+        LinearSolver::Sparse,
+        LinearSolver::Iterative,
+    ] {
         let mut p = truth.clone();
         perturb(&mut p, 0.01, 0.05, 2);
         let opts = SolverOptions {
@@ -307,6 +311,22 @@ fn camera_covariance_matches_inverse_of_dense_normal_matrix() {
         let reference = Ninv.view((o, o), (3, 3)).into_owned();
         let rel = (c - &reference).norm() / reference.norm();
         assert!(rel < 1e-6, "intrinsics {i}: relative difference {rel:e}");
+    }
+    let points = point_covariances(
+        &p,
+        &CovarianceOptions {
+            scale_by_variance_factor: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(points.len(), p.points.len());
+    for (i, c) in points.iter().enumerate() {
+        let c = c.unwrap();
+        let o = layout.n_cam_scalar + 3 * layout.point_var[i] as usize;
+        let reference = Ninv.view((o, o), (3, 3)).into_owned();
+        let rel = (c - &reference).norm() / reference.norm();
+        assert!(rel < 1e-6, "point {i}: relative difference {rel:e}");
     }
     // σ̂0² is 2F/(m − n).
     let scaled = covariance(&p, &CovarianceOptions::default()).unwrap();
@@ -579,4 +599,37 @@ fn angle_axis_parameterization_reaches_the_same_minimum_with_priors() {
     assert!((c0 - c1).abs() <= 1e-9 * c0, "costs {c0} vs {c1}");
     let d = rms_pose_error(p0, p1);
     assert!(d < 1e-6, "poses differ by {d:e}");
+}
+
+#[test]
+fn iterative_solver_reaches_the_dense_minimum_on_a_noisy_scene() {
+    let (_, base) = gauge_fixed_scene(0.7, 41);
+    let mut costs = Vec::new();
+    for solver in [LinearSolver::Dense, LinearSolver::Iterative] {
+        let mut p = base.clone();
+        perturb(&mut p, 0.005, 0.02, 42);
+        let s = solve(
+            &mut p,
+            &SolverOptions {
+                linear_solver: solver,
+                function_tolerance: 1e-14,
+                max_iterations: 200,
+                pcg: PcgOptions {
+                    tolerance: 1e-10,
+                    max_iterations: 1000,
+                },
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.linear_solver, solver);
+        assert!(s.final_cost < 0.05 * s.initial_cost, "{solver:?}: {s:?}");
+        costs.push(s.final_cost);
+    }
+    assert!(
+        (costs[0] - costs[1]).abs() <= 1e-8 * costs[0],
+        "dense {} vs iterative {}",
+        costs[0],
+        costs[1]
+    );
 }

@@ -45,6 +45,8 @@ enum SolverArg {
     Dense,
     /// Sparse Cholesky (symbolic factorisation reused).
     Sparse,
+    /// Conjugate gradients, block-Jacobi preconditioner.
+    Iterative,
 }
 
 /// Pose-block parameterization.
@@ -117,6 +119,7 @@ pub fn run(args: &BaArgs) -> Result<ExitCode> {
             SolverArg::Auto => LinearSolver::Auto,
             SolverArg::Dense => LinearSolver::Dense,
             SolverArg::Sparse => LinearSolver::Sparse,
+            SolverArg::Iterative => LinearSolver::Iterative,
         },
         ..Default::default()
     };
