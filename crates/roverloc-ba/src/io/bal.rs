@@ -59,6 +59,12 @@ pub enum BalErrorKind {
         /// The token.
         token: String,
     },
+    /// A camera's rotation vector does not give a finite rotation (absurdly large entries).
+    #[error("camera {camera}: the rotation vector does not give a finite rotation")]
+    InvalidRotation {
+        /// The camera.
+        camera: usize,
+    },
     /// An index is out of range.
     #[error("{field} {value} out of range (have {len})")]
     IndexOutOfRange {
@@ -243,6 +249,17 @@ pub fn parse_bal(text: &str) -> Result<Problem<BalCamera>, BalError> {
         let mut v = [0.0; 9];
         for (k, name) in NAMES.iter().enumerate() {
             v[k] = tk.float(&|| format!("camera {i}: {name}"))?;
+            if k == 2 {
+                // A finite but huge rotation vector (|r|² overflowing, or sin/cos of 1e300)
+                // gives no rotation: refuse it here rather than carry NaN into the solve.
+                let rotation = So3::exp(&Vector3::new(v[0], v[1], v[2]));
+                if !rotation.to_wxyz().iter().all(|q| q.is_finite()) {
+                    return Err(BalError::Parse {
+                        line: tk.line,
+                        kind: BalErrorKind::InvalidRotation { camera: i },
+                    });
+                }
+            }
         }
         let T_cam_world = Se3::new(
             So3::exp(&Vector3::new(v[0], v[1], v[2])),
@@ -464,6 +481,19 @@ mod tests {
         assert!(parse_bal("").is_err());
         assert!(decode_bal(b"BZh9garbage").is_err());
         assert!(decode_bal(&[0xff, 0xfe, 0x00]).is_err());
+    }
+
+    #[test]
+    fn a_huge_rotation_vector_is_refused_with_its_line() {
+        // Found by the fuzz target: finite tokens whose rotation is NaN formatted as "NaN".
+        let text = "1 1 1\n0 0 1 2\n1e300\n0\n0\n0 0 0\n500 0 0\n0 0 -5\n";
+        match parse_bal(text) {
+            Err(BalError::Parse {
+                line: 5,
+                kind: BalErrorKind::InvalidRotation { camera: 0 },
+            }) => {}
+            other => panic!("expected an invalid-rotation error on line 5, got {other:?}"),
+        }
     }
 
     #[test]
