@@ -1,0 +1,3 @@
+//! File formats at the edges of the crate.
+
+pub mod geotiff;
