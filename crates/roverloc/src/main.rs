@@ -38,6 +38,7 @@ use clap::{Parser, Subcommand};
 ///   roverloc match left.png right.png --out matches.csv --draw matches.png --json
 ///   roverloc ba problem-49-7776-pre.txt.bz2 --out solved.txt --loss huber --json
 ///   roverloc camera project --model NLB_xxx.LBL --points points.csv --out pixels.csv
+///   roverloc predict --dem dem.tif --from 0.5,-1.2,30 --out sites/ --json
 #[derive(Parser, Debug)]
 #[command(name = "roverloc", version, about, long_about = None, verbatim_doc_comment)]
 struct Cli {
@@ -66,6 +67,8 @@ enum Command {
     Match(cli::matching::MatchArgs),
     /// Bundle adjustment of a BAL problem file (plain or .bz2); writes the refined BAL file.
     Ba(cli::ba::BaArgs),
+    /// Rover attitude on a DEM (--query) or the ranked sleep-site search (--from).
+    Predict(cli::predict::PredictArgs),
     /// Benchmarks that reproduce the seeds' experiments.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -77,6 +80,8 @@ enum BenchCommand {
     Pnp(cli::bench_pnp::BenchPnpArgs),
     /// Image matching on rendered simulator images, scored against true correspondences.
     MatchSim(cli::bench_match_sim::BenchMatchSimArgs),
+    /// Attitude prediction against the simulator's settled attitude, and site-search speed.
+    Predict(cli::bench_predict::BenchPredictArgs),
 }
 
 fn main() -> ExitCode {
@@ -94,6 +99,8 @@ fn main() -> ExitCode {
         Command::Rig(args) => cli::rig::run(args),
         Command::Bench(BenchCommand::Pnp(args)) => cli::bench_pnp::run(args),
         Command::Bench(BenchCommand::MatchSim(args)) => cli::bench_match_sim::run(args),
+        Command::Bench(BenchCommand::Predict(args)) => cli::bench_predict::run(args),
+        Command::Predict(args) => cli::predict::run(args),
         Command::Sim(args) => cli::sim::run(args),
         Command::Features(args) => cli::features::run(args),
         Command::Match(args) => cli::matching::run(args),

@@ -55,6 +55,29 @@ pub fn corner_reference(h: [f64; 4]) -> f64 {
     ((h[0] + h[1]) + (h[2] + h[3])) * 0.25
 }
 
+/// σ of (pitch, roll) from the DEM σ at the four corners (module doc), given the predicted
+/// tangents; `None` without a σ raster or where a σ is unknown.
+pub fn four_wheel_sigma(
+    dem: &Dem,
+    geom: &RoverGeometry,
+    x: f64,
+    y: f64,
+    yaw: f64,
+    tan_pitch: f64,
+    tan_roll: f64,
+) -> Option<(f64, f64)> {
+    let off = corner_plan_offsets(geom, yaw);
+    let mut var = 0.0;
+    for o in off {
+        var += dem.sample_sigma(x + o[0], y + o[1])?.powi(2);
+    }
+    let n = var.sqrt();
+    Some((
+        n * 0.25 / geom.half_wheelbase / (1.0 + tan_pitch * tan_pitch),
+        n * 0.25 / geom.half_track / (1.0 + tan_roll * tan_roll),
+    ))
+}
+
 /// Four-wheel attitude at plan position `(x, y)`, heading `yaw` (module doc); `hw` is the
 /// clearance window half width in cells.
 ///
@@ -86,17 +109,8 @@ pub fn predict_four_wheel(
         return Err(SettleError::BellyOffDem);
     }
     let (pitch, roll) = (tp.atan(), tr.atan());
-    let sig: Option<Vec<f64>> = (0..4)
-        .map(|k| dem.sample_sigma(x + off[k][0], y + off[k][1]))
-        .collect();
-    let (sigma_pitch, sigma_roll) = match sig {
-        Some(s) => {
-            let n = s.iter().map(|v| v * v).sum::<f64>().sqrt();
-            (
-                Some(n * 0.25 / geom.half_wheelbase / (1.0 + tp * tp)),
-                Some(n * 0.25 / geom.half_track / (1.0 + tr * tr)),
-            )
-        }
+    let (sigma_pitch, sigma_roll) = match four_wheel_sigma(dem, geom, x, y, yaw, tp, tr) {
+        Some((a, b)) => (Some(a), Some(b)),
         None => (None, None),
     };
     // Origin of the rover frame: contact_z below… i.e. above the reference point along the

@@ -28,7 +28,7 @@ use super::search::{CellStatus, SearchResult};
 use super::solar_wing::wing_sun_angle;
 use super::{SiteLimits, SitesError};
 use crate::dem::Dem;
-use crate::settle::four_wheel::predict_four_wheel;
+use crate::settle::four_wheel::four_wheel_sigma;
 use crate::settle::rocker_bogie::predict_rocker_bogie;
 use crate::settle::{Prediction, RoverGeometry};
 
@@ -167,13 +167,7 @@ pub fn rank(
         }
         let yaw = result.headings[b.heading as usize];
         let (x, y) = dem.cell_centre(r, c);
-        let sig = if dem.sigma().is_some() {
-            predict_four_wheel(dem, geom, x, y, yaw, hw)
-                .ok()
-                .and_then(|p| p.sigma_pitch.zip(p.sigma_roll))
-        } else {
-            None
-        };
+        let sig = four_wheel_sigma(dem, geom, x, y, yaw, b.tan_pitch, b.tan_roll);
         let smax = sig.map_or(0.0, |(a, b)| a.max(b).to_degrees());
         let score = pc + opts.turn_cost_m_per_rad * wrap(yaw - start.2).abs()
             - opts.margin_weight_m_per_deg * b.margin.to_degrees().min(opts.margin_cap_deg)

@@ -334,6 +334,139 @@ fn finish_pose(
     })
 }
 
+/// Exact clearance with early exit: `None` as soon as a sample is below the limit (or NaN).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn clearance_exact(
+    limits: &SiteLimits,
+    geom: &RoverGeometry,
+    plan: &HeadingPlan,
+    trig: [f64; 4],
+    h_ref: f64,
+    r: usize,
+    c: usize,
+    wmax: &dyn Fn(isize, isize) -> f32,
+) -> Option<f64> {
+    let [sp, cp, sr, cr] = trig;
+    let mut clearance = f64::INFINITY;
+    for &(bi, bj, b) in &plan.belly {
+        let m = wmax(r as isize + bi, c as isize + bj);
+        let d = h_ref + belly_rise(b, sp, cp, sr, cr, geom.belly_height) - m as f64;
+        if !(d >= limits.min_clearance) {
+            return None;
+        }
+        if d < clearance {
+            clearance = d;
+        }
+    }
+    Some(clearance)
+}
+
+/// [`finish_pose`] with the work cut down, same result: the clearance test first tries the
+/// bound `h_ref + min(rise at the belly corners) − max(window maxima under the belly)` (≤ the
+/// exact clearance: the rise is linear in the body offset and float rounding is monotone;
+/// 1 nm of slack covers the rounding of the per-sample rise), and the exact clearance is
+/// computed only when the bound fails or the pose becomes the cell's best.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn finish_pose_fast(
+    limits: &SiteLimits,
+    geom: &RoverGeometry,
+    plan: &HeadingPlan,
+    heading: usize,
+    tp: f64,
+    tr: f64,
+    h_ref: f64,
+    r: usize,
+    c: usize,
+    wmax: &dyn Fn(isize, isize) -> f32,
+    belly_max: f32,
+    best: &mut Option<PoseEval>,
+    count: &mut u16,
+    skip: &mut [f64; 4],
+) {
+    let (sp, cp) = sincos_from_tan(tp);
+    let (sr, cr) = sincos_from_tan(tr);
+    let trig = [sp, cp, sr, cr];
+    let rise = |b: [f64; 2]| belly_rise(b, sp, cp, sr, cr, geom.belly_height);
+    let [x0, x1] = geom.belly_x;
+    let w = geom.belly_half_width;
+    let min_rise = rise([x0, -w])
+        .min(rise([x0, w]))
+        .min(rise([x1, -w]))
+        .min(rise([x1, w]))
+        - 1e-9;
+    let bound = h_ref + min_rise - belly_max as f64;
+    let mut clearance = None;
+    if !(bound >= limits.min_clearance) {
+        match clearance_exact(limits, geom, plan, trig, h_ref, r, c, wmax) {
+            Some(v) => clearance = Some(v),
+            None => return,
+        }
+    }
+    let wing_angle = match &limits.sun {
+        Some((s, min)) => {
+            let a = wing_sun_angle(plan.sy, plan.cy, sp, cp, sr, cr, &limits.wing_normal, s);
+            if !(a >= *min) {
+                return;
+            }
+            a
+        }
+        None => f64::NAN,
+    };
+    *count += 1;
+    // A pose can beat the best margin m* only with pitch in (p0 + m*, p1 − m*) and roll in
+    // (r0 + m*, r1 − m*); outside those (widened by 1 nrad against rounding) it cannot, and
+    // the two `atan` are skipped.
+    if tp <= skip[0] || tp >= skip[1] || tr <= skip[2] || tr >= skip[3] {
+        return;
+    }
+    let (p, rl) = (tp.atan(), tr.atan());
+    let margin = (p - limits.pitch[0])
+        .min(limits.pitch[1] - p)
+        .min(rl - limits.roll[0])
+        .min(limits.roll[1] - rl);
+    if best.is_none_or(|b| margin > b.margin) {
+        let clearance = match clearance {
+            Some(v) => v,
+            // The bound held, so the exact clearance passes too.
+            None => match clearance_exact(limits, geom, plan, trig, h_ref, r, c, wmax) {
+                Some(v) => v,
+                None => {
+                    *count -= 1;
+                    return;
+                }
+            },
+        };
+        *best = Some(PoseEval {
+            heading: heading as u16,
+            tan_pitch: tp,
+            tan_roll: tr,
+            h_ref,
+            clearance,
+            wing_angle,
+            margin,
+        });
+        let m = margin - 1e-9;
+        if m > 0.0 {
+            *skip = [
+                (limits.pitch[0] + m).tan(),
+                (limits.pitch[1] - m).tan(),
+                (limits.roll[0] + m).tan(),
+                (limits.roll[1] - m).tan(),
+            ];
+        }
+    }
+}
+
+/// Tangent bounds outside which a pose cannot beat a cell's best margin (none yet).
+const NO_SKIP: [f64; 4] = [
+    f64::NEG_INFINITY,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::INFINITY,
+];
+
 #[inline]
 fn attitude_ok(limits: &SiteLimits, tp: f64, tr: f64) -> bool {
     tp >= limits.tan_pitch[0]
@@ -365,6 +498,11 @@ pub fn search(
         Model::FourWheel => window_max_raster(dem, s.hw),
         Model::RockerBogie => Vec::new(),
     };
+    // The same with holes as +∞, for the clearance bound.
+    let wmax_inf: Vec<f32> = wmax_raster
+        .iter()
+        .map(|x| if x.is_nan() { f32::INFINITY } else { *x })
+        .collect();
     let e = dem.elevation();
     let n = s.hi_c + 1 - s.lo_c;
     let kp = 0.25 / geom.half_wheelbase;
@@ -394,6 +532,8 @@ pub fn search(
                     let mut h = vec![vec![0.0f64; n]; 4];
                     let mut tp = vec![0.0f64; n];
                     let mut tr = vec![0.0f64; n];
+                    let mut belly_max = vec![0.0f32; n];
+                    let mut skip = vec![NO_SKIP; n];
                     for (k, plan) in s.plans.iter().enumerate() {
                         for q in 0..4 {
                             let (di, dj, w) = plan.corners[q];
@@ -401,18 +541,32 @@ pub fn search(
                             let c0 = (s.lo_c as isize + dj) as usize;
                             let a0 = &e[rr * cols + c0..rr * cols + c0 + n + 1];
                             let a1 = &e[(rr + 1) * cols + c0..(rr + 1) * cols + c0 + n + 1];
-                            let out = &mut h[q];
-                            for i in 0..n {
-                                out[i] = w[0] * a0[i] as f64
-                                    + w[1] * a1[i] as f64
-                                    + w[2] * a0[i + 1] as f64
-                                    + w[3] * a1[i + 1] as f64;
+                            // Same expression and order as `Dem::sample_cell_weights`.
+                            let pairs = a0.windows(2).zip(a1.windows(2));
+                            for (o, (p0, p1)) in h[q].iter_mut().zip(pairs) {
+                                *o = w[0] * p0[0] as f64
+                                    + w[1] * p1[0] as f64
+                                    + w[2] * p0[1] as f64
+                                    + w[3] * p1[1] as f64;
                             }
                         }
                         let (ha, hb, hc, hd) = (&h[0], &h[1], &h[2], &h[3]);
-                        for i in 0..n {
-                            tp[i] = ((ha[i] + hb[i]) - (hc[i] + hd[i])) * kp;
-                            tr[i] = ((ha[i] + hc[i]) - (hb[i] + hd[i])) * kr;
+                        let quad = ha.iter().zip(hb).zip(hc.iter().zip(hd));
+                        for ((p, t), ((a, b), (c, d))) in tp.iter_mut().zip(tr.iter_mut()).zip(quad)
+                        {
+                            *p = ((a + b) - (c + d)) * kp;
+                            *t = ((a + c) - (b + d)) * kr;
+                        }
+                        // Largest window maximum under the belly samples, for the bound.
+                        belly_max.fill(f32::NEG_INFINITY);
+                        for &(bi, bj, _) in &plan.belly {
+                            let rr = (r as isize + bi) as usize;
+                            let c0 = (s.lo_c as isize + bj) as usize;
+                            let src = &wmax_inf[rr * cols + c0..rr * cols + c0 + n];
+                            // No NaN here (holes are +∞): a plain compare vectorises.
+                            for (a, b) in belly_max.iter_mut().zip(src) {
+                                *a = if *b > *a { *b } else { *a };
+                            }
                         }
                         for i in 0..n {
                             let c = s.lo_c + i;
@@ -420,11 +574,22 @@ pub fn search(
                                 continue;
                             }
                             let href = corner_reference([ha[i], hb[i], hc[i], hd[i]]);
-                            if let Some(ev) =
-                                finish_pose(limits, geom, plan, k, tp[i], tr[i], href, r, c, &wmax)
-                            {
-                                keep(&mut bst[c], &mut cnt[c], ev);
-                            }
+                            finish_pose_fast(
+                                limits,
+                                geom,
+                                plan,
+                                k,
+                                tp[i],
+                                tr[i],
+                                href,
+                                r,
+                                c,
+                                &wmax,
+                                belly_max[i],
+                                &mut bst[c],
+                                &mut cnt[c],
+                                &mut skip[i],
+                            );
                         }
                     }
                 }
