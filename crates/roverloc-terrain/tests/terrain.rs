@@ -349,7 +349,7 @@ fn ranking_returns_distinct_reachable_sites_in_score_order() {
     for (i, a) in ranking.sites.iter().enumerate() {
         assert_eq!(a.rank, i + 1);
         assert!(a.rocker_bogie.is_some());
-        assert!(a.path.len() >= 1);
+        assert!(!a.path.is_empty());
         let last = a.path.last().unwrap();
         assert!((last[0] - a.x).hypot(last[1] - a.y) < 0.1);
         for b in &ranking.sites[i + 1..] {

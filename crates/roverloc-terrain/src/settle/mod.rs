@@ -119,7 +119,7 @@ impl RoverGeometry {
     /// radius, or non-finite / non-positive chassis options.
     pub fn from_model(rover: &RoverModel, opts: &SuspensionOptions) -> Result<Self, SettleError> {
         let c = &rover.wheels.contacts;
-        if c.len() < 4 || c.len() % 2 != 0 {
+        if c.len() < 4 || !c.len().is_multiple_of(2) {
             return Err(SettleError::Geometry("need an even number (≥ 4) of wheels"));
         }
         let g = rover.corner_geometry();
@@ -137,8 +137,9 @@ impl RoverGeometry {
             o.belly_half_width_m,
             o.belly_height_m,
         ];
-        if !pos.iter().all(|v| v.is_finite() && *v > 0.0)
-            || !(o.bogie_pivot_above_m.is_finite() && o.rocker_pivot_above_m.is_finite())
+        if !(pos.iter().all(|v| v.is_finite() && *v > 0.0)
+            && o.bogie_pivot_above_m.is_finite()
+            && o.rocker_pivot_above_m.is_finite())
         {
             return Err(SettleError::Geometry(
                 "chassis options must be finite and the sizes positive",

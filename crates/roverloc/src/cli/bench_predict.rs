@@ -136,7 +136,7 @@ fn noisy_dem(terrain: &Terrain, n: usize, sigma_d: f64, seed: u64) -> Result<(De
                 0.0
             };
             // A k-box mean of unit normals has σ 1/√k.
-            e[r * n + c] += (acc / k * (k as f64).sqrt() * s) as f32;
+            e[r * n + c] += (acc / k * k.sqrt() * s) as f32;
             sig[r * n + c] = s as f32;
         }
     }
@@ -239,11 +239,12 @@ fn accuracy(args: &BenchPredictArgs) -> Result<Value> {
                         let (ep, er) = ((p.pitch - tp).to_degrees(), (p.roll - tr).to_degrees());
                         s.dp.push(ep);
                         s.dr.push(er);
-                        if let (Some(sp), Some(sr)) = (p.sigma_pitch, p.sigma_roll) {
-                            if sp > 0.0 && sr > 0.0 {
-                                s.zp.push(ep / sp.to_degrees());
-                                s.zr.push(er / sr.to_degrees());
-                            }
+                        if let (Some(sp), Some(sr)) = (p.sigma_pitch, p.sigma_roll)
+                            && sp > 0.0
+                            && sr > 0.0
+                        {
+                            s.zp.push(ep / sp.to_degrees());
+                            s.zr.push(er / sr.to_degrees());
                         }
                     }
                     Err(_) => s.failed += 1,
