@@ -28,6 +28,10 @@
 //! closer to the edge, or whose plane-fit window leaves the DEM or holds a hole, are
 //! [`CellStatus::Masked`].
 //!
+//! Measured (`roverloc bench predict --speed --size 1000 --repeats 3`, release, 1000 × 1000
+//! cells of a simulator terrain): 9 headings 1.2–1.3 s wall / 0.60–0.65 s CPU, 360 headings
+//! 15–18 s wall / 7.5–9.0 s CPU, on the shared 2-core machine at load average 9–11.
+//!
 //! Failure modes: [`SitesError::RoverLargerThanDem`] when no cell can hold the rover; the
 //! rover geometry errors of [`crate::settle`].
 
