@@ -161,10 +161,6 @@ fn write_png(
     bytes: &[u8],
     color: image::ExtendedColorType,
 ) -> Result<(), ImageError> {
-    let io = |source| ImageError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
     let mut buf = Vec::new();
     image::codecs::png::PngEncoder::new(&mut buf)
         .write_image(bytes, width, height, color)
@@ -172,6 +168,15 @@ fn write_png(
             path: path.to_path_buf(),
             what: e.to_string(),
         })?;
+    write_bytes_atomic(path, &buf)
+}
+
+/// Writes `buf` to `path` through a temporary file in the same directory and a rename.
+pub(crate) fn write_bytes_atomic(path: &Path, buf: &[u8]) -> Result<(), ImageError> {
+    let io = |source| ImageError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -186,7 +191,7 @@ fn write_png(
         std::process::id()
     ));
     let result = std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(&buf).and_then(|()| f.sync_all()))
+        .and_then(|mut f| f.write_all(buf).and_then(|()| f.sync_all()))
         .and_then(|()| std::fs::rename(&tmp, path));
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);

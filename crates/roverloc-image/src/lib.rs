@@ -20,9 +20,11 @@
 
 #![allow(non_snake_case)] // matrices are named as in the papers (R_src_dst, T_a_b)
 
+pub mod census;
 pub mod corners;
 pub mod epipolar_match;
 pub mod fast;
+pub mod hole_filling;
 pub mod filter;
 pub mod gradient;
 pub mod image;
@@ -31,11 +33,14 @@ pub mod klt;
 pub mod lsm;
 pub mod matching;
 pub mod ncc;
+pub mod pfm;
 pub mod pyramid;
 pub mod rectify;
 pub mod remap;
 pub mod sample;
+pub mod sgm;
 pub mod sift;
+pub mod speckle;
 pub mod synthetic;
 pub mod tie_points;
 pub mod verify;

@@ -36,6 +36,7 @@ use clap::{Parser, Subcommand};
 ///   roverloc demo --seed 7 --stations 8 --out out/ # another traverse
 ///   roverloc solve similarity --problems data/similarity.stripped.jsonl --out results.jsonl
 ///   roverloc match left.png right.png --out matches.csv --draw matches.png --json
+///   roverloc stereo left.png right.png --max-disp 64 --out disp.pfm --json
 ///   roverloc ba problem-49-7776-pre.txt.bz2 --out solved.txt --loss huber --json
 ///   roverloc camera project --model NLB_xxx.LBL --points points.csv --out pixels.csv
 #[derive(Parser, Debug)]
@@ -64,6 +65,8 @@ enum Command {
     Features(cli::features::FeaturesArgs),
     /// Match two images (SIFT, ratio + mutual check, fundamental-matrix RANSAC) and write the verified matches.
     Match(cli::matching::MatchArgs),
+    /// Dense disparity of a rectified stereo pair by semi-global matching (PFM or 16-bit PNG).
+    Stereo(cli::stereo::StereoArgs),
     /// Bundle adjustment of a BAL problem file (plain or .bz2); writes the refined BAL file.
     Ba(cli::ba::BaArgs),
     /// Benchmarks that reproduce the seeds' experiments.
@@ -77,6 +80,8 @@ enum BenchCommand {
     Pnp(cli::bench_pnp::BenchPnpArgs),
     /// Image matching on rendered simulator images, scored against true correspondences.
     MatchSim(cli::bench_match_sim::BenchMatchSimArgs),
+    /// Semi-global matching timed on the stereo benchmark pairs; maps for score_dir.py.
+    Stereo(cli::bench_stereo::BenchStereoArgs),
 }
 
 fn main() -> ExitCode {
@@ -98,6 +103,8 @@ fn main() -> ExitCode {
         Command::Features(args) => cli::features::run(args),
         Command::Match(args) => cli::matching::run(args),
         Command::Ba(args) => cli::ba::run(args),
+        Command::Stereo(args) => cli::stereo::run(args),
+        Command::Bench(BenchCommand::Stereo(args)) => cli::bench_stereo::run(args),
     };
     match result {
         Ok(code) => code,

@@ -3,6 +3,7 @@
 pub mod ba;
 pub mod bench_match_sim;
 pub mod bench_pnp;
+pub mod bench_stereo;
 pub mod camera;
 pub mod demo;
 pub mod features;
@@ -11,3 +12,4 @@ pub mod output;
 pub mod rig;
 pub mod sim;
 pub mod solve;
+pub mod stereo;

@@ -1,0 +1,765 @@
+//! Semi-global matching (SGM): a dense disparity map of a rectified stereo pair, with a
+//! per-pixel standard deviation.
+//!
+//! # Problem
+//!
+//! For every pixel of the left (reference) image of a rectified pair, the disparity
+//! `d = x_left − x_right ∈ [0, max_disparity)` of its match on the same row of the right
+//! image — dense, sub-pixel, with holes where the match is not trustworthy (occlusions,
+//! ambiguities) and a precision to propagate into 3-D points.
+//!
+//! # Method
+//!
+//! Hirschmüller 2008, "Stereo processing by semiglobal matching and mutual information",
+//! PAMI 30(2):
+//! 1. Matching cost: 9 × 7 census, Hamming distance ([`crate::census`]), `u8`, disparity
+//!    innermost.
+//! 2. Aggregation along 8 paths (horizontal, vertical, both diagonals, both senses):
+//!    `L_r(p, d) = C(p, d) + min(L_r(p−r, d), L_r(p−r, d±1) + P1, min_k L_r(p−r, k) + P2)
+//!    − min_k L_r(p−r, k)`, summed into `S(p, d)`. `P2` adapts to the intensity step along
+//!    the path, `P2 = max(P1 + 1, P2₀ · γ / (γ + |I(p) − I(p−r)|))` (Hirschmüller's
+//!    `P2 = P2₀/|ΔI|`, bounded), so depth edges that coincide with intensity edges cost
+//!    less. The four paths that run downwards (and the four that run upwards) are computed
+//!    in one sweep over the rows, keeping only the previous row of each path: `i16` path
+//!    costs and `u16` sums, whole 16-lane vectors (the innermost loop auto-vectorises).
+//!    The two sweeps run in parallel (rayon) when more than one thread is available.
+//! 3. Winner-take-all over the disparities the right image can hold (`d ≤ x`), with a
+//!    uniqueness test (the best sum must beat every sum farther than 1 px from it by the
+//!    `uniqueness` fraction), sub-pixel refinement by a parabola through the three sums
+//!    around the minimum, and a 3 × 3 median of the valid disparities.
+//! 4. Left–right consistency: the right image's disparities are read off the same `S`
+//!    (`d_r(x_r) = argmin_d S(x_r + d, d)`, Hirschmüller §3.4); left pixels whose match
+//!    disagrees by more than `lr_max_diff` are occlusions or mismatches.
+//! 5. Speckle removal ([`crate::speckle`]) and, optionally, hole filling
+//!    ([`crate::hole_filling`]).
+//!
+//! Standard deviation: near its minimum the aggregated cost is modelled as a negative
+//! log-likelihood `S(d) ≈ S(d̂) + (d − d̂)² / (2 λ σ²)`, so `σ = sqrt(λ / a)` with `a` the
+//! parabola's second difference and `λ` ([`SgmOptions::sigma_scale`]) a calibration
+//! constant of the cost (fitted on the DEV pairs, see `bench/stereo.sh`), floored at
+//! `sigma_min`. The uniqueness margin `(S₂ − S₁)/S₂` is returned as the confidence.
+//!
+//! # Conventions and failure modes
+//!
+//! Disparities in pixels of the given images, non-finite = no estimate; every pixel carries
+//! a [`PixelStatus`]. Errors ([`SgmError`]): different image sizes, a search range that does
+//! not fit the image, invalid penalties, a textureless (constant) image.
+
+use rayon::prelude::*;
+
+use crate::census::{
+    CENSUS_MAX_COST, census_9x7, hamming_costs, padded_disparities, reversed_rows, with_simd,
+    Kernel,
+};
+use crate::hole_filling::fill_holes;
+use crate::image::{GrayF32, GrayU8, Image};
+use crate::speckle::remove_speckles;
+
+/// Options of [`sgm`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SgmOptions {
+    /// Number of disparities searched: `d ∈ [0, max_disparity)`.
+    pub max_disparity: usize,
+    /// Penalty of a 1-px disparity change between neighbours (census cost units, 0…62).
+    pub p1: u16,
+    /// Penalty of a larger disparity jump, before its adaptation to the intensity step.
+    pub p2: u16,
+    /// Intensity step (0…255 grey levels) that halves `p2`; 0 keeps `p2` constant.
+    pub p2_gamma: f32,
+    /// Uniqueness: the best aggregated cost must be below `(1 − uniqueness)` times every
+    /// cost more than 1 px away from it.
+    pub uniqueness: f32,
+    /// Largest left–right disagreement (pixels); negative disables the check.
+    pub lr_max_diff: f32,
+    /// 3 × 3 median of the valid disparities after the winner-take-all.
+    pub median: bool,
+    /// Speckles of at most this many pixels are removed (0: none).
+    pub speckle_size: usize,
+    /// Largest disparity step inside one speckle region (pixels).
+    pub speckle_range: f32,
+    /// Fill the holes (occlusions with the background, mismatches with the median).
+    pub fill_holes: bool,
+    /// Calibration `λ` of the standard deviation (module docs), pixels² · cost units.
+    pub sigma_scale: f32,
+    /// Floor of the standard deviation (pixels).
+    pub sigma_min: f32,
+}
+
+impl Default for SgmOptions {
+    fn default() -> Self {
+        Self {
+            max_disparity: 64,
+            p1: 10,
+            p2: 120,
+            p2_gamma: 20.0,
+            uniqueness: 0.05,
+            lr_max_diff: 1.0,
+            median: true,
+            speckle_size: 100,
+            speckle_range: 1.0,
+            fill_holes: true,
+            sigma_scale: 4.0,
+            sigma_min: 0.1,
+        }
+    }
+}
+
+/// Why [`sgm`] cannot match a pair.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SgmError {
+    /// The two images differ in size.
+    #[error("left and right images differ in size ({left:?} vs {right:?})")]
+    SizeMismatch {
+        /// Left `(width, height)`.
+        left: (u32, u32),
+        /// Right `(width, height)`.
+        right: (u32, u32),
+    },
+    /// An option is out of range.
+    #[error("invalid option {name}: {what}")]
+    InvalidOption {
+        /// The option.
+        name: &'static str,
+        /// Why.
+        what: String,
+    },
+    /// An image has no texture at all (constant after quantisation to 8 bits).
+    #[error("the {which} image is textureless (constant): nothing to match")]
+    Textureless {
+        /// "left" or "right".
+        which: &'static str,
+    },
+}
+
+/// What happened to a pixel of the disparity map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum PixelStatus {
+    /// A matched, checked disparity.
+    Valid = 0,
+    /// The minimum was not unique enough.
+    Ambiguous = 1,
+    /// The left–right check failed (occlusion or mismatch).
+    Occluded = 2,
+    /// Removed as a speckle.
+    Speckle = 3,
+    /// A hole filled from its neighbours (a guess, `σ` infinite).
+    Filled = 4,
+}
+
+/// The result of [`sgm`].
+#[derive(Debug, Clone)]
+pub struct DisparityMap {
+    /// Disparity (pixels) of each left pixel; non-finite = no estimate.
+    pub disparity: GrayF32,
+    /// Standard deviation of the disparity (pixels); infinite where there is no measurement
+    /// (holes and filled pixels).
+    pub sigma: GrayF32,
+    /// Uniqueness margin `(S₂ − S₁)/S₂ ∈ [0, 1]` of the winner (0 where none).
+    pub confidence: GrayF32,
+    /// Status of each pixel.
+    pub status: Image<PixelStatus>,
+}
+
+impl DisparityMap {
+    /// Fraction of pixels with a disparity (measured or filled).
+    pub fn density(&self) -> f64 {
+        let d = self.disparity.data();
+        d.iter().filter(|v| v.is_finite()).count() as f64 / d.len() as f64
+    }
+}
+
+/// Large value of the path-cost sentinels `L(d = −1)`, `L(d = D)`; `+ P1` stays in `i16`.
+const BIG: i16 = 0x3FFF;
+
+fn check_options(opts: &SgmOptions, width: u32) -> Result<(), SgmError> {
+    let bad = |name, what: String| Err(SgmError::InvalidOption { name, what });
+    if opts.max_disparity == 0 {
+        return bad("max_disparity", "must be at least 1".into());
+    }
+    if opts.max_disparity > (width as usize).min(4096) {
+        return bad(
+            "max_disparity",
+            format!(
+                "{} exceeds the image width {width} (or 4096)",
+                opts.max_disparity
+            ),
+        );
+    }
+    if opts.p1 == 0 || opts.p2 <= opts.p1 || opts.p2 > 2000 {
+        return bad(
+            "p1/p2",
+            format!("need 0 < p1 < p2 <= 2000, got {} / {}", opts.p1, opts.p2),
+        );
+    }
+    for (name, v) in [
+        ("p2_gamma", opts.p2_gamma),
+        ("uniqueness", opts.uniqueness),
+        ("speckle_range", opts.speckle_range),
+        ("sigma_scale", opts.sigma_scale),
+        ("sigma_min", opts.sigma_min),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return bad(name, format!("must be finite and >= 0, got {v}"));
+        }
+    }
+    if opts.uniqueness >= 1.0 {
+        return bad("uniqueness", "must be below 1".into());
+    }
+    if opts.lr_max_diff.is_nan() {
+        return bad("lr_max_diff", "is NaN".into());
+    }
+    Ok(())
+}
+
+fn is_constant(img: &GrayU8) -> bool {
+    let d = img.data();
+    d.iter().all(|&v| v == d[0])
+}
+
+/// Semi-global matching of a rectified pair (module docs); a one-shot [`SgmMatcher`].
+///
+/// # Errors
+/// See [`SgmError`].
+pub fn sgm(left: &GrayF32, right: &GrayF32, opts: &SgmOptions) -> Result<DisparityMap, SgmError> {
+    SgmMatcher::new(opts.clone()).compute(left, right)
+}
+
+/// A semi-global matcher that keeps its aggregation buffers between pairs (as OpenCV's
+/// `StereoSGBM` object does), so matching a sequence does not re-allocate them.
+#[derive(Debug, Clone)]
+pub struct SgmMatcher {
+    opts: SgmOptions,
+    sum_down: Vec<u16>,
+    sum_up: Vec<u16>,
+}
+
+impl SgmMatcher {
+    /// A matcher with these options (checked by [`SgmMatcher::compute`]).
+    pub fn new(opts: SgmOptions) -> Self {
+        Self {
+            opts,
+            sum_down: Vec::new(),
+            sum_up: Vec::new(),
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> &SgmOptions {
+        &self.opts
+    }
+
+    /// Matches a rectified pair (module docs). Uses two threads for the two sweeps when the
+    /// current rayon pool has more than one; the result is the same bit for bit.
+    ///
+    /// # Errors
+    /// See [`SgmError`].
+    pub fn compute(&mut self, left: &GrayF32, right: &GrayF32) -> Result<DisparityMap, SgmError> {
+        let opts = &self.opts;
+        if left.size() != right.size() {
+            return Err(SgmError::SizeMismatch {
+                left: left.size(),
+                right: right.size(),
+            });
+        }
+        let (w, h) = (left.width() as usize, left.height() as usize);
+        check_options(opts, left.width())?;
+        let (l8, r8) = (left.to_u8(), right.to_u8());
+        if is_constant(&l8) {
+            return Err(SgmError::Textureless { which: "left" });
+        }
+        if is_constant(&r8) {
+            return Err(SgmError::Textureless { which: "right" });
+        }
+        let nd = opts.max_disparity;
+        let dp = padded_disparities(nd);
+        let tt = std::time::Instant::now();
+        let (cl, cr) = rayon::join(|| census_9x7(&l8), || census_9x7(&r8));
+        let t_c = tt.elapsed().as_secs_f64();
+        let rrev = reversed_rows(&cr, w, dp);
+        drop(cr);
+        let ctx = Ctx {
+            cl: &cl,
+            rrev: &rrev,
+            img: l8.data(),
+            w,
+            h,
+            dp,
+            nd,
+            p1: opts.p1 as i16,
+            p2_lut: p2_table(opts),
+            opts,
+        };
+        let n = w * h;
+        let mut out = Raw::new(n);
+        self.sum_down.resize(n * dp, 0);
+        if rayon::current_num_threads() > 1 {
+            self.sum_up.resize(n * dp, 0);
+            let (down, up) = (&mut self.sum_down, &mut self.sum_up);
+            rayon::join(
+                || with_simd(Sweep(&ctx, true, Sink::Store(down))),
+                || with_simd(Sweep(&ctx, false, Sink::Store(up))),
+            );
+            let (down, up) = (&self.sum_down, &self.sum_up);
+            out.rows_mut(w).enumerate().for_each(|(y, row)| {
+                with_simd(WtaRow {
+                    ctx: &ctx,
+                    y,
+                    down,
+                    up,
+                    row,
+                })
+            });
+        } else {
+            self.sum_up = Vec::new();
+            let down = &mut self.sum_down;
+            with_simd(Sweep(&ctx, true, Sink::Store(down)));
+            let t_s1 = tt.elapsed().as_secs_f64();
+            if std::env::var_os("SGM_PROFILE").is_some() { eprintln!("census {t_c:.4} s1 {t_s1:.4}"); }
+            let down = &self.sum_down;
+            with_simd(Sweep(&ctx, false, Sink::Finish(down, &mut out)));
+        }
+        let t_s2 = tt.elapsed().as_secs_f64();
+        let r = post_process(out, w, h, opts);
+        if std::env::var_os("SGM_PROFILE").is_some() { eprintln!("s2 {t_s2:.4} post {:.4}", tt.elapsed().as_secs_f64()); }
+        Ok(r)
+    }
+}
+
+/// [`sweep`] as a [`Kernel`].
+struct Sweep<'a>(&'a Ctx<'a>, bool, Sink<'a>);
+
+impl Kernel for Sweep<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        sweep(self.0, self.1, self.2);
+    }
+}
+
+/// Winner-take-all of one row from the two sweeps' sums.
+struct WtaRow<'a> {
+    ctx: &'a Ctx<'a>,
+    y: usize,
+    down: &'a [u16],
+    up: &'a [u16],
+    row: RawRow<'a>,
+}
+
+impl Kernel for WtaRow<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(mut self) {
+        let (w, dp) = (self.ctx.w, self.ctx.dp);
+        let mut total = vec![0u16; dp];
+        let mut rkey = vec![u32::MAX; w];
+        for x in (0..w).rev() {
+            let p = (self.y * w + x) * dp;
+            for ((t, a), b) in total
+                .iter_mut()
+                .zip(&self.down[p..p + dp])
+                .zip(&self.up[p..p + dp])
+            {
+                *t = a + b;
+            }
+            wta_pixel(self.ctx, &total, x, &mut rkey, &mut self.row);
+        }
+        finish_right(&rkey, self.row.right);
+    }
+}
+
+/// Everything a sweep reads.
+struct Ctx<'a> {
+    cl: &'a [u64],
+    rrev: &'a [u64],
+    img: &'a [u8],
+    w: usize,
+    h: usize,
+    dp: usize,
+    nd: usize,
+    p1: i16,
+    p2_lut: [i16; 256],
+    opts: &'a SgmOptions,
+}
+
+/// Per-pixel winner-take-all results before post-processing.
+struct Raw {
+    disp: Vec<f32>,
+    sigma: Vec<f32>,
+    conf: Vec<f32>,
+    status: Vec<PixelStatus>,
+    right: Vec<u16>,
+}
+
+/// One row of [`Raw`].
+struct RawRow<'a> {
+    disp: &'a mut [f32],
+    sigma: &'a mut [f32],
+    conf: &'a mut [f32],
+    status: &'a mut [PixelStatus],
+    right: &'a mut [u16],
+}
+
+impl Raw {
+    fn new(n: usize) -> Self {
+        Self {
+            disp: vec![f32::NAN; n],
+            sigma: vec![f32::INFINITY; n],
+            conf: vec![0.0; n],
+            status: vec![PixelStatus::Valid; n],
+            right: vec![u16::MAX; n],
+        }
+    }
+
+    fn row(&mut self, y: usize, w: usize) -> RawRow<'_> {
+        let r = y * w..(y + 1) * w;
+        RawRow {
+            disp: &mut self.disp[r.clone()],
+            sigma: &mut self.sigma[r.clone()],
+            conf: &mut self.conf[r.clone()],
+            status: &mut self.status[r.clone()],
+            right: &mut self.right[r],
+        }
+    }
+
+    fn rows_mut(&mut self, w: usize) -> impl IndexedParallelIterator<Item = RawRow<'_>> {
+        self.disp
+            .par_chunks_mut(w)
+            .zip(self.sigma.par_chunks_mut(w))
+            .zip(self.conf.par_chunks_mut(w))
+            .zip(self.status.par_chunks_mut(w))
+            .zip(self.right.par_chunks_mut(w))
+            .map(|((((disp, sigma), conf), status), right)| RawRow {
+                disp,
+                sigma,
+                conf,
+                status,
+                right,
+            })
+    }
+}
+
+/// Where a sweep puts its four path costs per pixel.
+enum Sink<'a> {
+    /// Into a sum buffer `[y][x][d]`.
+    Store(&'a mut [u16]),
+    /// Added to the other sweep's sums, then winner-take-all straight away.
+    Finish(&'a [u16], &'a mut Raw),
+}
+
+/// `P2` for each intensity step 0…255 (module docs).
+fn p2_table(opts: &SgmOptions) -> [i16; 256] {
+    let mut t = [0i16; 256];
+    for (di, v) in t.iter_mut().enumerate() {
+        let p2 = if opts.p2_gamma > 0.0 {
+            f32::from(opts.p2) * opts.p2_gamma / (opts.p2_gamma + di as f32)
+        } else {
+            f32::from(opts.p2)
+        };
+        *v = (p2.round() as i16).max(opts.p1 as i16 + 1);
+    }
+    t
+}
+
+/// One path step at one pixel: `out[1..=n] = L(p, ·)` from `prev[0..n+2]` (with the
+/// sentinels at both ends); returns `min_d L(p, d)`.
+#[inline(always)]
+fn step(cost: &[u8], prev: &[i16], prev_min: i16, p1: i16, p2: i16, out: &mut [i16]) -> i16 {
+    let n = cost.len();
+    let (lo, mid, hi) = (&prev[..n], &prev[1..n + 1], &prev[2..n + 2]);
+    let out = &mut out[1..n + 1];
+    let base = prev_min + p2;
+    let mut mn = i16::MAX;
+    for i in 0..n {
+        let v = mid[i].min(lo[i].min(hi[i]) + p1).min(base) - prev_min;
+        let l = i16::from(cost[i]) + v;
+        out[i] = l;
+        mn = mn.min(l);
+    }
+    mn
+}
+
+/// A row of path costs: `(width + 2)` slots of `dp + 2` values (sentinels at both ends of
+/// each slot; slot 0 and `width + 1` are the "outside" neighbours, always zero).
+struct PathRow {
+    l: Vec<i16>,
+    min: Vec<i16>,
+}
+
+impl PathRow {
+    fn new(width: usize, dp: usize) -> Self {
+        let mut l = vec![0i16; (width + 2) * (dp + 2)];
+        for slot in l.chunks_exact_mut(dp + 2).skip(1).take(width) {
+            slot[0] = BIG;
+            slot[dp + 1] = BIG;
+        }
+        Self {
+            l,
+            min: vec![0; width + 2],
+        }
+    }
+}
+
+/// One sweep over the rows computing four of the eight paths. `down`: the paths arriving
+/// from the left, top-left, top and top-right, rows top to bottom, pixels left to right;
+/// otherwise their opposites, rows bottom to top, pixels right to left.
+#[inline(always)]
+fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
+    let (mut store, other, mut raw) = match sink {
+        Sink::Store(s) => (Some(s), None, None),
+        Sink::Finish(o, r) => (None, Some(o), Some(r)),
+    };
+    let (w, h, dp, p1) = (ctx.w, ctx.h, ctx.dp, ctx.p1);
+    let (img, p2_lut) = (ctx.img, &ctx.p2_lut);
+    let s = dp + 2;
+    // Previous and current rows of the vertical and both diagonal paths.
+    let mut prev = [PathRow::new(w, dp), PathRow::new(w, dp), PathRow::new(w, dp)];
+    let mut cur = [PathRow::new(w, dp), PathRow::new(w, dp), PathRow::new(w, dp)];
+    let mut first = PathRow::new(w, dp); // zeros: the (missing) row before the first
+    let mut hprev = vec![0i16; s];
+    let mut hcur = vec![0i16; s];
+    hcur[0] = BIG;
+    hcur[dp + 1] = BIG;
+    let mut cost = vec![0u8; dp];
+    let mut total = vec![0u16; dp];
+    let mut rkey = vec![u32::MAX; w];
+    let xstep: isize = if down { 1 } else { -1 };
+    for slot in first.l.chunks_exact_mut(s) {
+        slot.fill(0);
+    }
+    for yi in 0..h {
+        let y = if down { yi } else { h - 1 - yi };
+        let py = if down { y.wrapping_sub(1) } else { y + 1 }; // previous row (if any)
+        let has_prev_row = py < h;
+        let rrow = &ctx.rrev[y * (w + dp)..(y + 1) * (w + dp)];
+        hprev.fill(0);
+        hprev[0] = BIG;
+        hprev[dp + 1] = BIG;
+        let mut hmin = 0i16;
+        if raw.is_some() {
+            rkey.fill(u32::MAX);
+        }
+        let mut row_out = raw.as_mut().map(|r| r.row(y, w));
+        for xi in 0..w {
+            let x = if down { xi } else { w - 1 - xi };
+            let p = y * w + x;
+            hamming_costs(ctx.cl[p], rrow, w, x, ctx.nd.min(x + 1), &mut cost);
+            let ip = img[p];
+            let p2_at = |q: usize| p2_lut[usize::from(ip.abs_diff(img[q]))];
+            // Horizontal path from x − xstep.
+            let p2h = if xi > 0 {
+                p2_at((p as isize - xstep) as usize)
+            } else {
+                p2_lut[0]
+            };
+            let mh = step(&cost, &hprev, hmin, p1, p2h, &mut hcur);
+            // Vertical and diagonal paths from the previous row: x, x − xstep, x + xstep.
+            for (k, off) in [0isize, -xstep, xstep].into_iter().enumerate() {
+                let qx = x as isize + off; // may be −1 or w: the zero outside slots
+                let slot = (qx + 1) as usize;
+                let inside = qx >= 0 && (qx as usize) < w;
+                let (pr, cu) = if has_prev_row {
+                    (&prev[k], &mut cur[k])
+                } else {
+                    (&first, &mut cur[k])
+                };
+                let p2 = if has_prev_row && inside {
+                    p2_at(py * w + qx as usize)
+                } else {
+                    p2_lut[0]
+                };
+                let m = step(
+                    &cost,
+                    &pr.l[slot * s..(slot + 1) * s],
+                    pr.min[slot],
+                    p1,
+                    p2,
+                    &mut cu.l[(x + 1) * s..(x + 2) * s],
+                );
+                cu.min[x + 1] = m;
+            }
+            let o = (x + 1) * s + 1;
+            let (lh, lv, ld1, ld2) = (
+                &hcur[1..dp + 1],
+                &cur[0].l[o..o + dp],
+                &cur[1].l[o..o + dp],
+                &cur[2].l[o..o + dp],
+            );
+            if let Some(sum) = store.as_mut() {
+                let out = &mut sum[p * dp..(p + 1) * dp];
+                for i in 0..dp {
+                    out[i] = (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
+                }
+            } else if let (Some(other), Some(row)) = (other, row_out.as_mut()) {
+                let prev_sum = &other[p * dp..(p + 1) * dp];
+                for i in 0..dp {
+                    total[i] = prev_sum[i] + (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
+                }
+                wta_pixel(ctx, &total, x, &mut rkey, row);
+            }
+            std::mem::swap(&mut hprev, &mut hcur);
+            hmin = mh;
+        }
+        if let Some(row) = row_out {
+            finish_right(&rkey, row.right);
+        }
+        std::mem::swap(&mut prev, &mut cur);
+    }
+}
+
+/// The right view's winners of a row from their `(cost << 16) | d` keys.
+fn finish_right(rkey: &[u32], right: &mut [u16]) {
+    for (r, &k) in right.iter_mut().zip(rkey) {
+        *r = if k == u32::MAX { u16::MAX } else { (k & 0xFFFF) as u16 };
+    }
+}
+
+/// Winner-take-all at left pixel `x` from its aggregated costs `total` (module docs), and
+/// the right view's candidates `(S, d)` for pixels `x − d`, as keys `(S << 16) | d` (the
+/// smaller key wins: lowest cost, then lowest disparity, whatever the visiting order).
+#[inline(always)]
+fn wta_pixel(ctx: &Ctx<'_>, total: &[u16], x: usize, rkey: &mut [u32], row: &mut RawRow<'_>) {
+    let m = ctx.nd.min(x + 1);
+    let sp = &total[..m];
+    let mut key = u32::MAX;
+    for (d, (&v, rk)) in sp.iter().zip(rkey[x + 1 - m..=x].iter_mut().rev()).enumerate() {
+        let k = (u32::from(v) << 16) | d as u32;
+        key = key.min(k);
+        *rk = (*rk).min(k);
+    }
+    let (best, bd) = ((key >> 16) as u16, (key & 0xFFFF) as usize);
+    let lo = sp[..bd.saturating_sub(1)].iter().copied().min();
+    let hi = sp.get(bd + 2..).and_then(|t| t.iter().copied().min());
+    let second = match (lo, hi) {
+        (Some(a), Some(b)) => a.min(b),
+        (Some(a), None) | (None, Some(a)) => a,
+        (None, None) => u16::MAX,
+    };
+    row.conf[x] = if second == u16::MAX || second == 0 {
+        0.0
+    } else {
+        f32::from(second - best.min(second)) / f32::from(second)
+    };
+    if second != u16::MAX && f32::from(best) > (1.0 - ctx.opts.uniqueness) * f32::from(second) {
+        row.status[x] = PixelStatus::Ambiguous;
+        return;
+    }
+    let (mut off, mut curv) = (0.0f32, 0.0f32);
+    if bd > 0 && bd + 1 < m {
+        let (a, b, c) = (
+            f32::from(sp[bd - 1]),
+            f32::from(sp[bd]),
+            f32::from(sp[bd + 1]),
+        );
+        curv = a + c - 2.0 * b;
+        if curv > 0.0 {
+            off = ((a - c) / (2.0 * curv)).clamp(-0.5, 0.5);
+        }
+    } else if m > 1 {
+        // One-sided second difference at the ends of the range.
+        let nb = if bd == 0 { sp[1] } else { sp[bd - 1] };
+        curv = 2.0 * (f32::from(nb) - f32::from(best));
+    }
+    row.disp[x] = bd as f32 + off;
+    row.sigma[x] = (ctx.opts.sigma_scale / curv.max(1e-3))
+        .sqrt()
+        .max(ctx.opts.sigma_min);
+}
+
+/// Median, left–right check, speckles, holes (module docs).
+fn post_process(raw: Raw, w: usize, h: usize, opts: &SgmOptions) -> DisparityMap {
+    let Raw {
+        mut disp,
+        mut sigma,
+        conf,
+        mut status,
+        right,
+    } = raw;
+    let n = w * h;
+    if opts.median {
+        disp = median3x3(&disp, w, h);
+    }
+    // Left–right check against the right view's integer winners.
+    if opts.lr_max_diff >= 0.0 {
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if !disp[i].is_finite() {
+                    continue;
+                }
+                let xr = x as isize - disp[i].round() as isize;
+                let ok = xr >= 0
+                    && right[y * w + xr as usize] != u16::MAX
+                    && (f32::from(right[y * w + xr as usize]) - disp[i]).abs()
+                        <= opts.lr_max_diff + 0.5;
+                if !ok {
+                    disp[i] = f32::NAN;
+                    status[i] = PixelStatus::Occluded;
+                }
+            }
+        }
+    }
+    let mut removed = Vec::new();
+    remove_speckles(
+        &mut disp,
+        w,
+        opts.speckle_size,
+        opts.speckle_range,
+        &mut removed,
+    );
+    for &i in &removed {
+        status[i] = PixelStatus::Speckle;
+    }
+    for i in 0..n {
+        if !disp[i].is_finite() {
+            sigma[i] = f32::INFINITY;
+            if status[i] == PixelStatus::Valid {
+                status[i] = PixelStatus::Ambiguous;
+            }
+        }
+    }
+    if opts.fill_holes {
+        let st = status.clone();
+        for i in fill_holes(&mut disp, w, |i| st[i] == PixelStatus::Occluded) {
+            status[i] = PixelStatus::Filled;
+        }
+    }
+    let (wu, hu) = (w as u32, h as u32);
+    let img = |v: Vec<f32>| Image::from_vec(wu, hu, v).expect("size checked");
+    DisparityMap {
+        disparity: img(disp),
+        sigma: img(sigma),
+        confidence: img(conf),
+        status: Image::from_vec(wu, hu, status).expect("size checked"),
+    }
+}
+
+/// 3 × 3 median of the finite values around each finite pixel (holes stay holes).
+fn median3x3(d: &[f32], w: usize, h: usize) -> Vec<f32> {
+    let mut out = d.to_vec();
+    out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
+        let mut v = [0f32; 9];
+        for x in 0..w {
+            if !d[y * w + x].is_finite() {
+                continue;
+            }
+            let mut k = 0;
+            for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                    let q = d[yy * w + xx];
+                    if q.is_finite() {
+                        v[k] = q;
+                        k += 1;
+                    }
+                }
+            }
+            let s = &mut v[..k];
+            s.sort_unstable_by(f32::total_cmp);
+            orow[x] = s[k / 2];
+        }
+    });
+    out
+}
+
+// Path costs stay below the sentinels and four of them fit in an i16.
+const _: () = assert!(CENSUS_MAX_COST as i16 + 2000 < BIG);
