@@ -165,7 +165,10 @@ mod tests {
         let mid = c[5 * 20 + 10];
         // 4 darker columns × 7 rows set.
         assert_eq!(mid.count_ones(), 28);
-        // A shifted copy matches at its shift with cost 0.
+        // A shifted copy of a textured image matches at its shift with cost 0.
+        let img = Image::from_fn(20, 10, |x, y| ((x * x * 7 + y * 31 + x * y * 3) % 251) as u8)
+            .unwrap();
+        let c = census_9x7(&img);
         let shifted = Image::from_fn(20, 10, |x, y| img.get((x + 3).min(19), y)).unwrap();
         let cr = census_9x7(&shifted);
         let dp = padded_disparities(8);

@@ -89,10 +89,10 @@ impl Default for SgmOptions {
     fn default() -> Self {
         Self {
             max_disparity: 64,
-            p1: 10,
-            p2: 120,
-            p2_gamma: 20.0,
-            uniqueness: 0.05,
+            p1: 7,
+            p2: 100,
+            p2_gamma: 12.0,
+            uniqueness: 0.02,
             lr_max_diff: 1.0,
             median: true,
             speckle_size: 100,
@@ -232,6 +232,7 @@ pub struct SgmMatcher {
     opts: SgmOptions,
     sum_down: Vec<u16>,
     sum_up: Vec<u16>,
+    cost: Vec<u8>,
 }
 
 impl SgmMatcher {
@@ -241,6 +242,7 @@ impl SgmMatcher {
             opts,
             sum_down: Vec::new(),
             sum_up: Vec::new(),
+            cost: Vec::new(),
         }
     }
 
@@ -273,9 +275,7 @@ impl SgmMatcher {
         }
         let nd = opts.max_disparity;
         let dp = padded_disparities(nd);
-        let tt = std::time::Instant::now();
         let (cl, cr) = rayon::join(|| census_9x7(&l8), || census_9x7(&r8));
-        let t_c = tt.elapsed().as_secs_f64();
         let rrev = reversed_rows(&cr, w, dp);
         drop(cr);
         let ctx = Ctx {
@@ -288,6 +288,7 @@ impl SgmMatcher {
             nd,
             p1: opts.p1 as i16,
             p2_lut: p2_table(opts),
+            iota: (0..dp as u32).collect(),
             opts,
         };
         let n = w * h;
@@ -297,8 +298,8 @@ impl SgmMatcher {
             self.sum_up.resize(n * dp, 0);
             let (down, up) = (&mut self.sum_down, &mut self.sum_up);
             rayon::join(
-                || with_simd(Sweep(&ctx, true, Sink::Store(down))),
-                || with_simd(Sweep(&ctx, false, Sink::Store(up))),
+                || with_simd(Sweep(&ctx, true, Sink::Store(down), Costs::Compute)),
+                || with_simd(Sweep(&ctx, false, Sink::Store(up), Costs::Compute)),
             );
             let (down, up) = (&self.sum_down, &self.sum_up);
             out.rows_mut(w).enumerate().for_each(|(y, row)| {
@@ -311,29 +312,37 @@ impl SgmMatcher {
                 })
             });
         } else {
+            // One thread: the first sweep keeps the costs for the second, which adds its
+            // paths to the first's sums and selects the winners at once.
             self.sum_up = Vec::new();
-            let down = &mut self.sum_down;
-            with_simd(Sweep(&ctx, true, Sink::Store(down)));
-            let t_s1 = tt.elapsed().as_secs_f64();
-            if std::env::var_os("SGM_PROFILE").is_some() { eprintln!("census {t_c:.4} s1 {t_s1:.4}"); }
-            let down = &self.sum_down;
-            with_simd(Sweep(&ctx, false, Sink::Finish(down, &mut out)));
+            self.cost.resize(n * dp, 0);
+            let (down, cost) = (&mut self.sum_down, &mut self.cost);
+            with_simd(Sweep(&ctx, true, Sink::Store(down), Costs::Keep(cost)));
+            let (down, cost) = (&self.sum_down, &self.cost);
+            with_simd(Sweep(&ctx, false, Sink::Finish(down, &mut out), Costs::Reuse(cost)));
         }
-        let t_s2 = tt.elapsed().as_secs_f64();
-        let r = post_process(out, w, h, opts);
-        if std::env::var_os("SGM_PROFILE").is_some() { eprintln!("s2 {t_s2:.4} post {:.4}", tt.elapsed().as_secs_f64()); }
-        Ok(r)
+        Ok(post_process(out, w, h, opts))
     }
 }
 
+/// Where a sweep gets its matching costs.
+enum Costs<'a> {
+    /// From the census rows.
+    Compute,
+    /// From the census rows, keeping them in a `[y][x][d]` buffer.
+    Keep(&'a mut [u8]),
+    /// From such a buffer.
+    Reuse(&'a [u8]),
+}
+
 /// [`sweep`] as a [`Kernel`].
-struct Sweep<'a>(&'a Ctx<'a>, bool, Sink<'a>);
+struct Sweep<'a>(&'a Ctx<'a>, bool, Sink<'a>, Costs<'a>);
 
 impl Kernel for Sweep<'_> {
     type Output = ();
     #[inline(always)]
     fn run(self) {
-        sweep(self.0, self.1, self.2);
+        sweep(self.0, self.1, self.2, self.3);
     }
 }
 
@@ -379,6 +388,7 @@ struct Ctx<'a> {
     nd: usize,
     p1: i16,
     p2_lut: [i16; 256],
+    iota: Vec<u32>,
     opts: &'a SgmOptions,
 }
 
@@ -504,7 +514,7 @@ impl PathRow {
 /// from the left, top-left, top and top-right, rows top to bottom, pixels left to right;
 /// otherwise their opposites, rows bottom to top, pixels right to left.
 #[inline(always)]
-fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
+fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
     let (mut store, other, mut raw) = match sink {
         Sink::Store(s) => (Some(s), None, None),
         Sink::Finish(o, r) => (None, Some(o), Some(r)),
@@ -520,7 +530,7 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
     let mut hcur = vec![0i16; s];
     hcur[0] = BIG;
     hcur[dp + 1] = BIG;
-    let mut cost = vec![0u8; dp];
+    let mut cbuf = vec![0u8; dp];
     let mut total = vec![0u16; dp];
     let mut rkey = vec![u32::MAX; w];
     let xstep: isize = if down { 1 } else { -1 };
@@ -543,7 +553,19 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
         for xi in 0..w {
             let x = if down { xi } else { w - 1 - xi };
             let p = y * w + x;
-            hamming_costs(ctx.cl[p], rrow, w, x, ctx.nd.min(x + 1), &mut cost);
+            let valid = ctx.nd.min(x + 1);
+            let cost: &[u8] = match &mut costs {
+                Costs::Compute => {
+                    hamming_costs(ctx.cl[p], rrow, w, x, valid, &mut cbuf);
+                    &cbuf
+                }
+                Costs::Keep(buf) => {
+                    let c = &mut buf[p * dp..(p + 1) * dp];
+                    hamming_costs(ctx.cl[p], rrow, w, x, valid, c);
+                    c
+                }
+                Costs::Reuse(buf) => &buf[p * dp..(p + 1) * dp],
+            };
             let ip = img[p];
             let p2_at = |q: usize| p2_lut[usize::from(ip.abs_diff(img[q]))];
             // Horizontal path from x − xstep.
@@ -552,7 +574,7 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
             } else {
                 p2_lut[0]
             };
-            let mh = step(&cost, &hprev, hmin, p1, p2h, &mut hcur);
+            let mh = step(cost, &hprev, hmin, p1, p2h, &mut hcur);
             // Vertical and diagonal paths from the previous row: x, x − xstep, x + xstep.
             for (k, off) in [0isize, -xstep, xstep].into_iter().enumerate() {
                 let qx = x as isize + off; // may be −1 or w: the zero outside slots
@@ -569,7 +591,7 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
                     p2_lut[0]
                 };
                 let m = step(
-                    &cost,
+                    cost,
                     &pr.l[slot * s..(slot + 1) * s],
                     pr.min[slot],
                     p1,
@@ -607,23 +629,26 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>) {
     }
 }
 
-/// The right view's winners of a row from their `(cost << 16) | d` keys.
+/// The right view's winners of a row from their `(cost << 16) | d` keys, stored reversed
+/// (`rkey[w − 1 − x_r]`).
 fn finish_right(rkey: &[u32], right: &mut [u16]) {
-    for (r, &k) in right.iter_mut().zip(rkey) {
+    for (r, &k) in right.iter_mut().zip(rkey.iter().rev()) {
         *r = if k == u32::MAX { u16::MAX } else { (k & 0xFFFF) as u16 };
     }
 }
 
 /// Winner-take-all at left pixel `x` from its aggregated costs `total` (module docs), and
-/// the right view's candidates `(S, d)` for pixels `x − d`, as keys `(S << 16) | d` (the
-/// smaller key wins: lowest cost, then lowest disparity, whatever the visiting order).
+/// the right view's candidates `(S, d)` for pixels `x_r = x − d`, as keys `(S << 16) | d`
+/// in `rkey[w − 1 − x_r]` (the smaller key wins: lowest cost, then lowest disparity,
+/// whatever the visiting order; reversed so that the `d` loop runs forwards and vectorises).
 #[inline(always)]
 fn wta_pixel(ctx: &Ctx<'_>, total: &[u16], x: usize, rkey: &mut [u32], row: &mut RawRow<'_>) {
     let m = ctx.nd.min(x + 1);
     let sp = &total[..m];
+    let base = ctx.w - 1 - x;
     let mut key = u32::MAX;
-    for (d, (&v, rk)) in sp.iter().zip(rkey[x + 1 - m..=x].iter_mut().rev()).enumerate() {
-        let k = (u32::from(v) << 16) | d as u32;
+    for ((rk, &v), &d) in rkey[base..base + m].iter_mut().zip(sp).zip(&ctx.iota[..m]) {
+        let k = (u32::from(v) << 16) | d;
         key = key.min(k);
         *rk = (*rk).min(k);
     }
@@ -753,13 +778,244 @@ fn median3x3(d: &[f32], w: usize, h: usize) -> Vec<f32> {
                     }
                 }
             }
-            let s = &mut v[..k];
-            s.sort_unstable_by(f32::total_cmp);
-            orow[x] = s[k / 2];
+            orow[x] = if k == 9 {
+                median9(v)
+            } else {
+                let s = &mut v[..k];
+                s.sort_unstable_by(f32::total_cmp);
+                s[k / 2]
+            };
         }
     });
     out
 }
 
+/// Median of 9 finite values by the 19-exchange network of Paeth (Graphics Gems, 1990).
+#[inline]
+fn median9(mut p: [f32; 9]) -> f32 {
+    let mut s = |a: usize, b: usize| {
+        let (x, y) = (p[a], p[b]);
+        p[a] = x.min(y);
+        p[b] = x.max(y);
+    };
+    for (a, b) in [
+        (1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3),
+        (5, 8), (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2),
+    ] {
+        s(a, b);
+    }
+    p[4]
+}
+
 // Path costs stay below the sentinels and four of them fit in an i16.
 const _: () = assert!(CENSUS_MAX_COST as i16 + 2000 < BIG);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::Texture;
+
+    /// A rectified pair of `w × h` whose true disparity at left pixel `(x, y)` is `d(x, y)`.
+    fn pair(w: u32, h: u32, seed: u64, d: impl Fn(f64, f64) -> f64) -> (GrayF32, GrayF32) {
+        let t = Texture::new(seed);
+        let left = t.render(w, h);
+        // Right pixel (x, y) shows the surface point whose left pixel is x + d there;
+        // solve x_l − d(x_l) = x by fixed-point iteration (smooth d).
+        let right = t.render_warped(w, h, |x, y| {
+            let mut xl = x;
+            for _ in 0..20 {
+                xl = x + d(xl, y);
+            }
+            (xl, y)
+        });
+        (left, right)
+    }
+
+    fn opts(nd: usize) -> SgmOptions {
+        SgmOptions {
+            max_disparity: nd,
+            ..SgmOptions::default()
+        }
+    }
+
+    #[test]
+    fn constant_subpixel_disparity_is_recovered() {
+        let (l, r) = pair(96, 64, 3, |_, _| 5.3);
+        let m = sgm(&l, &r, &opts(16)).unwrap();
+        let mut errs = Vec::new();
+        for y in 4..60 {
+            for x in 12..90 {
+                let i = y * 96 + x;
+                if m.status.data()[i] == PixelStatus::Valid {
+                    errs.push((m.disparity.data()[i] - 5.3).abs());
+                    assert!(m.sigma.data()[i].is_finite() && m.sigma.data()[i] > 0.0);
+                }
+            }
+        }
+        assert!(errs.len() > 56 * 78 * 9 / 10, "valid {}", errs.len());
+        errs.sort_by(f32::total_cmp);
+        let med = errs[errs.len() / 2];
+        let p95 = errs[errs.len() * 95 / 100];
+        // Census + parabola "pixel-locks" (Shimizu & Okutomi 2005) on this smooth texture:
+        // about 0.2 px at a half-way disparity, far less at an integer one (below).
+        assert!(med < 0.25 && p95 < 0.5, "median {med} p95 {p95}");
+        assert!(m.density() > 0.99);
+        let (l, r) = pair(96, 64, 4, |_, _| 7.0);
+        let m = sgm(&l, &r, &opts(16)).unwrap();
+        let mut e: Vec<f32> = m.disparity.data()[20 * 96..44 * 96]
+            .iter()
+            .map(|d| (d - 7.0).abs())
+            .collect();
+        e.sort_by(f32::total_cmp);
+        assert!(e[e.len() / 2] < 0.05 && e[e.len() * 9 / 10] < 0.2, "{}", e[e.len() / 2]);
+    }
+
+    #[test]
+    fn a_foreground_box_is_separated_and_its_occlusion_filled_with_background() {
+        // Background at d = 4, a box at d = 12 over x ∈ [40, 70), y ∈ [20, 44).
+        let inside = |x: f64, y: f64| (40.0..70.0).contains(&x) && (20.0..44.0).contains(&y);
+        let t = Texture::new(11);
+        let t2 = Texture::new(12);
+        let val = |x: f64, y: f64| {
+            if inside(x, y) {
+                t2.value(x, y)
+            } else {
+                t.value(x, y)
+            }
+        };
+        let left = Image::from_fn(112, 64, |x, y| val(f64::from(x), f64::from(y)) as f32).unwrap();
+        // Right pixel: the box if its left pixel x + 12 is in the box, else background at x + 4.
+        let right = Image::from_fn(112, 64, |x, y| {
+            let (x, y) = (f64::from(x), f64::from(y));
+            if inside(x + 12.0, y) {
+                t2.value(x + 12.0, y) as f32
+            } else {
+                t.value(x + 4.0, y) as f32
+            }
+        })
+        .unwrap();
+        let m = sgm(&left, &right, &opts(32)).unwrap();
+        let d = |x: usize, y: usize| m.disparity.data()[y * 112 + x];
+        let st = |x: usize, y: usize| m.status.data()[y * 112 + x];
+        let mut bad = 0;
+        let mut n = 0;
+        for y in 24..40 {
+            for x in 44..66 {
+                n += 1;
+                bad += usize::from((d(x, y) - 12.0).abs() > 1.0);
+            }
+            for x in 76..108 {
+                n += 1;
+                bad += usize::from((d(x, y) - 4.0).abs() > 1.0);
+            }
+        }
+        assert!(bad * 50 < n, "{bad} of {n} bad");
+        // Left of the box, 8 background columns are hidden in the right image: occluded,
+        // then filled with the background disparity.
+        let occ: Vec<_> = (24..40)
+            .flat_map(|y| (33..39).map(move |x| (x, y)))
+            .filter(|&(x, y)| st(x, y) == PixelStatus::Filled)
+            .collect();
+        assert!(occ.len() > 40, "filled {}", occ.len());
+        let background = occ
+            .iter()
+            .filter(|&&(x, y)| (d(x, y) - 4.0).abs() <= 1.0)
+            .count();
+        // Most take the background; the rest (holes the check called mismatches, filled by
+        // the median of 8 directions) one of the two surfaces.
+        assert!(background * 3 >= occ.len() * 2, "{background} of {}", occ.len());
+        assert!(occ.iter().all(|&(x, y)| {
+            let v = d(x, y);
+            (v - 4.0).abs() <= 1.0 || (v - 12.0).abs() <= 1.0
+        }));
+        assert!(occ.iter().all(|&(x, y)| m.sigma.data()[y * 112 + x].is_infinite()));
+        // Without filling they stay holes.
+        let sparse = sgm(
+            &left,
+            &right,
+            &SgmOptions {
+                fill_holes: false,
+                ..opts(32)
+            },
+        )
+        .unwrap();
+        assert!(occ.iter().all(|&(x, y)| !sparse.disparity.data()[y * 112 + x].is_finite()));
+    }
+
+    #[test]
+    fn one_and_two_threads_agree_bit_for_bit() {
+        let (l, r) = pair(80, 48, 5, |x, _| 3.0 + x / 20.0);
+        let run = |t: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+                .install(|| sgm(&l, &r, &opts(16)).unwrap())
+        };
+        let (a, b) = (run(1), run(2));
+        let bits = |m: &DisparityMap| -> Vec<u32> {
+            m.disparity.data().iter().map(|v| v.to_bits()).collect()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(a.status, b.status);
+        // A reused matcher gives the same map again.
+        let mut m = SgmMatcher::new(opts(16));
+        let first = m.compute(&l, &r).unwrap();
+        let again = m.compute(&l, &r).unwrap();
+        assert_eq!(bits(&first), bits(&again));
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let (l, r) = pair(40, 30, 1, |_, _| 2.0);
+        let small = Texture::new(1).render(39, 30);
+        assert!(matches!(
+            sgm(&l, &small, &opts(8)),
+            Err(SgmError::SizeMismatch { .. })
+        ));
+        let flat = Image::filled(40, 30, 0.5f32).unwrap();
+        assert_eq!(
+            sgm(&flat, &r, &opts(8)).unwrap_err(),
+            SgmError::Textureless { which: "left" }
+        );
+        assert_eq!(
+            sgm(&l, &flat, &opts(8)).unwrap_err(),
+            SgmError::Textureless { which: "right" }
+        );
+        for o in [
+            opts(0),
+            opts(41),
+            SgmOptions {
+                p1: 20,
+                p2: 10,
+                ..opts(8)
+            },
+            SgmOptions {
+                uniqueness: 1.5,
+                ..opts(8)
+            },
+            SgmOptions {
+                sigma_scale: f32::NAN,
+                ..opts(8)
+            },
+        ] {
+            let e = sgm(&l, &r, &o).unwrap_err();
+            assert!(matches!(e, SgmError::InvalidOption { .. }), "{e}");
+        }
+    }
+
+    #[test]
+    fn median_network_matches_sorting() {
+        let mut state = 7u64;
+        for _ in 0..200 {
+            let mut v = [0f32; 9];
+            for x in &mut v {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                *x = (state >> 40) as f32 % 17.0;
+            }
+            let mut s = v;
+            s.sort_by(f32::total_cmp);
+            assert_eq!(median9(v), s[4]);
+        }
+    }
+}
