@@ -917,17 +917,13 @@ mod tests {
             .filter(|&(x, y)| st(x, y) == PixelStatus::Filled)
             .collect();
         assert!(occ.len() > 40, "filled {}", occ.len());
-        let background = occ
-            .iter()
-            .filter(|&&(x, y)| (d(x, y) - 4.0).abs() <= 1.0)
-            .count();
-        // Most take the background; the rest (holes the check called mismatches, filled by
-        // the median of 8 directions) one of the two surfaces.
-        assert!(background * 3 >= occ.len() * 2, "{background} of {}", occ.len());
-        assert!(occ.iter().all(|&(x, y)| {
-            let v = d(x, y);
-            (v - 4.0).abs() <= 1.0 || (v - 12.0).abs() <= 1.0
-        }));
+        // Filled from the background side, never from the box (the background estimates
+        // next to an occlusion are themselves off by up to ~3 px: the census window
+        // straddles the occluding edge).
+        let mut v: Vec<f32> = occ.iter().map(|&(x, y)| d(x, y)).collect();
+        v.sort_by(f32::total_cmp);
+        assert!(v.iter().all(|&d| d < 8.0), "{v:?}");
+        assert!((v[v.len() / 2] - 4.0).abs() < 1.0, "{v:?}");
         assert!(occ.iter().all(|&(x, y)| m.sigma.data()[y * 112 + x].is_infinite()));
         // Without filling they stay holes.
         let sparse = sgm(
