@@ -106,16 +106,14 @@ pub fn census_9x7(img: &GrayU8) -> Vec<u64> {
         }
     }
     let mut out = vec![0u64; w * h];
-    out.par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(y, bits)| {
-            with_simd(CensusRow {
-                pad: &pad,
-                pw,
-                y,
-                bits,
-            })
-        });
+    out.par_chunks_mut(w).enumerate().for_each(|(y, bits)| {
+        with_simd(CensusRow {
+            pad: &pad,
+            pw,
+            y,
+            bits,
+        })
+    });
     out
 }
 
@@ -128,7 +126,10 @@ pub fn padded_disparities(d_max: usize) -> usize {
 /// of the result has `width + pad` entries, entry `i < width` is pixel `width − 1 − i`.
 pub fn reversed_rows(census: &[u64], width: usize, pad: usize) -> Vec<u64> {
     let mut out = vec![0u64; census.len() / width * (width + pad)];
-    for (o, r) in out.chunks_exact_mut(width + pad).zip(census.chunks_exact(width)) {
+    for (o, r) in out
+        .chunks_exact_mut(width + pad)
+        .zip(census.chunks_exact(width))
+    {
         for (a, b) in o[..width].iter_mut().zip(r.iter().rev()) {
             *a = *b;
         }
@@ -166,8 +167,10 @@ mod tests {
         // 4 darker columns × 7 rows set.
         assert_eq!(mid.count_ones(), 28);
         // A shifted copy of a textured image matches at its shift with cost 0.
-        let img = Image::from_fn(20, 10, |x, y| ((x * x * 7 + y * 31 + x * y * 3) % 251) as u8)
-            .unwrap();
+        let img = Image::from_fn(20, 10, |x, y| {
+            ((x * x * 7 + y * 31 + x * y * 3) % 251) as u8
+        })
+        .unwrap();
         let c = census_9x7(&img);
         let shifted = Image::from_fn(20, 10, |x, y| img.get((x + 3).min(19), y)).unwrap();
         let cr = census_9x7(&shifted);
@@ -179,7 +182,10 @@ mod tests {
         hamming_costs(c[5 * 20 + 10], row, 20, 10, 8, &mut cost);
         assert_eq!(cost[3], 0);
         assert!(cost[2] > 0 && cost[4] > 0);
-        assert_eq!(cost[5], (c[5 * 20 + 10] ^ cr[5 * 20 + 5]).count_ones() as u8);
+        assert_eq!(
+            cost[5],
+            (c[5 * 20 + 10] ^ cr[5 * 20 + 5]).count_ones() as u8
+        );
         // Beyond the valid range (the search range or the image edge): the maximum.
         assert_eq!(cost[12], CENSUS_MAX_COST);
         hamming_costs(c[5 * 20 + 1], row, 20, 1, 2, &mut cost);

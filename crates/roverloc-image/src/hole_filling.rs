@@ -80,7 +80,13 @@ pub fn fill_holes(disp: &mut [f32], width: usize, occluded: impl Fn(usize) -> bo
             // row (directions 0 and 1), else the second lowest of all.
             match (nearest[0][i], nearest[1][i]) {
                 (a, b) if a.is_finite() && b.is_finite() => a.min(b),
-                (a, b) if a.is_finite() || b.is_finite() => if a.is_finite() { a } else { b },
+                (a, b) if a.is_finite() || b.is_finite() => {
+                    if a.is_finite() {
+                        a
+                    } else {
+                        b
+                    }
+                }
                 _ => vals[1.min(vals.len() - 1)],
             }
         } else {

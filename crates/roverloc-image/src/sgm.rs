@@ -48,8 +48,8 @@
 use rayon::prelude::*;
 
 use crate::census::{
-    CENSUS_MAX_COST, census_9x7, hamming_costs, padded_disparities, reversed_rows, with_simd,
-    Kernel,
+    CENSUS_MAX_COST, Kernel, census_9x7, hamming_costs, padded_disparities, reversed_rows,
+    with_simd,
 };
 use crate::hole_filling::fill_holes;
 use crate::image::{GrayF32, GrayU8, Image};
@@ -319,7 +319,12 @@ impl SgmMatcher {
             let (down, cost) = (&mut self.sum_down, &mut self.cost);
             with_simd(Sweep(&ctx, true, Sink::Store(down), Costs::Keep(cost)));
             let (down, cost) = (&self.sum_down, &self.cost);
-            with_simd(Sweep(&ctx, false, Sink::Finish(down, &mut out), Costs::Reuse(cost)));
+            with_simd(Sweep(
+                &ctx,
+                false,
+                Sink::Finish(down, &mut out),
+                Costs::Reuse(cost),
+            ));
         }
         Ok(post_process(out, w, h, opts))
     }
@@ -523,8 +528,16 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
     let (img, p2_lut) = (ctx.img, &ctx.p2_lut);
     let s = dp + 2;
     // Previous and current rows of the vertical and both diagonal paths.
-    let mut prev = [PathRow::new(w, dp), PathRow::new(w, dp), PathRow::new(w, dp)];
-    let mut cur = [PathRow::new(w, dp), PathRow::new(w, dp), PathRow::new(w, dp)];
+    let mut prev = [
+        PathRow::new(w, dp),
+        PathRow::new(w, dp),
+        PathRow::new(w, dp),
+    ];
+    let mut cur = [
+        PathRow::new(w, dp),
+        PathRow::new(w, dp),
+        PathRow::new(w, dp),
+    ];
     let mut first = PathRow::new(w, dp); // zeros: the (missing) row before the first
     let mut hprev = vec![0i16; s];
     let mut hcur = vec![0i16; s];
@@ -633,7 +646,11 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
 /// (`rkey[w − 1 − x_r]`).
 fn finish_right(rkey: &[u32], right: &mut [u16]) {
     for (r, &k) in right.iter_mut().zip(rkey.iter().rev()) {
-        *r = if k == u32::MAX { u16::MAX } else { (k & 0xFFFF) as u16 };
+        *r = if k == u32::MAX {
+            u16::MAX
+        } else {
+            (k & 0xFFFF) as u16
+        };
     }
 }
 
@@ -799,8 +816,25 @@ fn median9(mut p: [f32; 9]) -> f32 {
         p[b] = x.max(y);
     };
     for (a, b) in [
-        (1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3),
-        (5, 8), (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2),
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 1),
+        (3, 4),
+        (6, 7),
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 3),
+        (5, 8),
+        (4, 7),
+        (3, 6),
+        (1, 4),
+        (2, 5),
+        (4, 7),
+        (4, 2),
+        (6, 4),
+        (4, 2),
     ] {
         s(a, b);
     }
@@ -867,7 +901,11 @@ mod tests {
             .map(|d| (d - 7.0).abs())
             .collect();
         e.sort_by(f32::total_cmp);
-        assert!(e[e.len() / 2] < 0.05 && e[e.len() * 9 / 10] < 0.2, "{}", e[e.len() / 2]);
+        assert!(
+            e[e.len() / 2] < 0.05 && e[e.len() * 9 / 10] < 0.2,
+            "{}",
+            e[e.len() / 2]
+        );
     }
 
     #[test]
@@ -924,7 +962,10 @@ mod tests {
         v.sort_by(f32::total_cmp);
         assert!(v.iter().all(|&d| d < 8.0), "{v:?}");
         assert!((v[v.len() / 2] - 4.0).abs() < 1.0, "{v:?}");
-        assert!(occ.iter().all(|&(x, y)| m.sigma.data()[y * 112 + x].is_infinite()));
+        assert!(
+            occ.iter()
+                .all(|&(x, y)| m.sigma.data()[y * 112 + x].is_infinite())
+        );
         // Without filling they stay holes.
         let sparse = sgm(
             &left,
@@ -935,7 +976,10 @@ mod tests {
             },
         )
         .unwrap();
-        assert!(occ.iter().all(|&(x, y)| !sparse.disparity.data()[y * 112 + x].is_finite()));
+        assert!(
+            occ.iter()
+                .all(|&(x, y)| !sparse.disparity.data()[y * 112 + x].is_finite())
+        );
     }
 
     #[test]

@@ -146,10 +146,16 @@ pub fn run(args: &BenchStereoArgs) -> Result<ExitCode> {
         let opts = args.sgm.options(ndisp);
         // One matcher per thread count, reused across runs (as OpenCV's StereoSGBM object).
         let mut m1 = SgmMatcher::new(opts.clone());
-        let run1 = || m1.compute(&left, &right).with_context(|| format!("pair {name}"));
+        let run1 = || {
+            m1.compute(&left, &right)
+                .with_context(|| format!("pair {name}"))
+        };
         let (t1, cpu1, map1) = time_runs(1, args.runs, args.min_total_s, run1)?;
         let mut m2 = SgmMatcher::new(opts);
-        let run2 = || m2.compute(&left, &right).with_context(|| format!("pair {name}"));
+        let run2 = || {
+            m2.compute(&left, &right)
+                .with_context(|| format!("pair {name}"))
+        };
         let (t2, _, map2) = time_runs(2, args.runs, args.min_total_s, run2)?;
         let identical = map1
             .disparity
