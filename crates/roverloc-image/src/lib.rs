@@ -22,6 +22,7 @@
 
 pub mod census;
 pub mod corners;
+pub mod disparity_points;
 pub mod epipolar_match;
 pub mod fast;
 pub mod filter;
