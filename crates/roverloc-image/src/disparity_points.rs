@@ -73,8 +73,7 @@ pub fn disparity_points(
         .enumerate()
     {
         let d = f64::from(d);
-        if status[i] != PixelStatus::Valid || !s.is_finite() || !(d >= min_disparity) || d <= 0.0
-        {
+        if status[i] != PixelStatus::Valid || !s.is_finite() || !(d >= min_disparity) || d <= 0.0 {
             continue;
         }
         let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
@@ -111,13 +110,20 @@ mod tests {
     fn points_and_covariances_follow_the_normal_case() {
         // 3 × 2 map: two valid pixels, one filled, one hole, one ambiguous, one too small.
         let disp = Image::from_vec(3, 2, vec![20.0, 10.0, 5.0, f32::NAN, 8.0, 0.5]).unwrap();
-        let sigma = Image::from_vec(3, 2, vec![0.2, 0.4, f32::INFINITY, f32::INFINITY, 0.3, 0.2])
-            .unwrap();
+        let sigma =
+            Image::from_vec(3, 2, vec![0.2, 0.4, f32::INFINITY, f32::INFINITY, 0.3, 0.2]).unwrap();
         let v = PixelStatus::Valid;
         let status = Image::from_vec(
             3,
             2,
-            vec![v, v, PixelStatus::Filled, PixelStatus::Occluded, PixelStatus::Ambiguous, v],
+            vec![
+                v,
+                v,
+                PixelStatus::Filled,
+                PixelStatus::Occluded,
+                PixelStatus::Ambiguous,
+                v,
+            ],
         )
         .unwrap();
         let map = DisparityMap {
@@ -139,7 +145,10 @@ mod tests {
         // Half the disparity σ, four times the depth variance ratio: (z₂/z₁)² σ₂/σ₁ = 8 × σ.
         let sz2 = pts[1].cov_cam[(2, 2)].sqrt();
         assert!((sz2 / sz - 8.0).abs() < 0.01, "{}", sz2 / sz);
-        assert!(pts.iter().all(|p| p.cov_cam.symmetric_eigenvalues().min() >= 0.0));
+        assert!(
+            pts.iter()
+                .all(|p| p.cov_cam.symmetric_eigenvalues().min() >= 0.0)
+        );
         assert!(disparity_points(&map, &rig, [0.0, 0.0], -1.0, 1.0).is_err());
     }
 }

@@ -10,7 +10,9 @@
 //! estimate; a valid disparity below 1/512 px is written as 1 so it stays valid). The
 //! disparity is `d = x_left − x_right` in pixels of the given images, for the left image.
 //! `--sigma` writes the per-pixel standard deviation (PFM, `inf` where not measured),
-//! `--status` an 8-bit PNG of [`PixelStatus`] codes. All outputs are written atomically.
+//! `--status` an 8-bit PNG of [`PixelStatus`] codes, `--ply` the measured pixels (not the
+//! filled ones) as a binary PLY point cloud with per-point covariance, given the rectified
+//! camera (`--camera FX,CX,CY`) and baseline. All outputs are written atomically.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -18,11 +20,15 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use roverloc_geom::triangulation::stereo_precision::NormalCaseStereo;
+use roverloc_image::disparity_points::disparity_points;
 use roverloc_image::io::{read_gray, write_png_u8, write_png_u16};
 use roverloc_image::pfm::write_pfm;
 use roverloc_image::sgm::{DisparityMap, PixelStatus, SgmOptions, sgm};
 use roverloc_image::{GrayF32, Image};
 use serde_json::json;
+
+use super::output::write_atomic;
 
 /// Matcher options shared by `roverloc stereo` and `roverloc bench stereo`.
 #[derive(Args, Debug, Clone)]
@@ -94,6 +100,20 @@ pub struct StereoArgs {
     /// 3 speckle, 4 filled).
     #[arg(long)]
     status: Option<PathBuf>,
+    /// Also write the measured pixels as a binary PLY point cloud (rectified left camera
+    /// frame, metres; grey colour; covariance cxx cxy cxz cyy cyz czz). Needs --camera and
+    /// --baseline.
+    #[arg(long, requires_all = ["camera", "baseline"])]
+    ply: Option<PathBuf>,
+    /// Rectified pinhole of the pair as FX,CX,CY (pixels), for --ply.
+    #[arg(long, value_delimiter = ',')]
+    camera: Option<Vec<f64>>,
+    /// Baseline of the rectified pair (metres), for --ply.
+    #[arg(long)]
+    baseline: Option<f64>,
+    /// Standard deviation of the row (rectification error) for the point covariances, pixels.
+    #[arg(long, default_value_t = 0.3)]
+    sigma_row_px: f64,
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -183,6 +203,11 @@ fn count(map: &DisparityMap, s: PixelStatus) -> usize {
 /// Unreadable or mismatched images, bad options, an unwritable output.
 pub fn run(args: &StereoArgs) -> Result<ExitCode> {
     let format = disp_format(&args.out)?;
+    if let Some(c) = &args.camera
+        && c.len() != 3
+    {
+        bail!("--camera needs FX,CX,CY (3 numbers), got {}", c.len());
+    }
     let t0 = Instant::now();
     let (left, _) = read_gray(&args.left)?;
     let (right, _) = read_gray(&args.right)?;
@@ -205,6 +230,12 @@ pub fn run(args: &StereoArgs) -> Result<ExitCode> {
         let img: Image<u8> = map.status.map(|s| s as u8);
         write_png_u8(p, &img)?;
     }
+    let n_points = match (&args.ply, &args.camera, args.baseline) {
+        (Some(p), Some(cam), Some(b)) => {
+            Some(write_ply(p, &map, &left, cam, b, args.sigma_row_px)?)
+        }
+        _ => None,
+    };
     let (w, h) = left.size();
     tracing::info!(t_match, density = map.density(), "stereo done");
     if args.json {
@@ -221,6 +252,7 @@ pub fn run(args: &StereoArgs) -> Result<ExitCode> {
                 "occluded": frac(PixelStatus::Occluded),
                 "ambiguous": frac(PixelStatus::Ambiguous),
                 "speckle": frac(PixelStatus::Speckle),
+                "ply_points": n_points,
                 "time_s": {"read": t_read, "match": t_match, "total": t0.elapsed().as_secs_f64()},
             })
         );
@@ -237,4 +269,85 @@ pub fn run(args: &StereoArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes the measured pixels of `map` as a binary little-endian PLY (atomically); returns
+/// the number of points.
+fn write_ply(
+    path: &Path,
+    map: &DisparityMap,
+    left: &GrayF32,
+    camera: &[f64],
+    baseline_m: f64,
+    sigma_row_px: f64,
+) -> Result<usize> {
+    let rig = NormalCaseStereo::new(baseline_m, camera[0])
+        .with_context(|| format!("--camera {camera:?} --baseline {baseline_m}"))?;
+    let pts = disparity_points(map, &rig, [camera[1], camera[2]], sigma_row_px, 0.5)
+        .context("disparity to points")?;
+    let mut buf = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment roverloc stereo: rectified left camera frame (x right, y down, z forward), metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float cxx\nproperty float cxy\nproperty float cxz\nproperty float cyy\nproperty float cyz\nproperty float czz\nend_header\n",
+        pts.len()
+    )
+    .into_bytes();
+    for p in &pts {
+        for v in p.p_cam.iter() {
+            buf.extend_from_slice(&(*v as f32).to_le_bytes());
+        }
+        let g = (left.get(p.pixel[0], p.pixel[1]).clamp(0.0, 1.0) * 255.0).round() as u8;
+        buf.extend_from_slice(&[g, g, g]);
+        let c = &p.cov_cam;
+        for (i, j) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)] {
+            buf.extend_from_slice(&(c[(i, j)] as f32).to_le_bytes());
+        }
+    }
+    write_atomic(path, &buf)?;
+    Ok(pts.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roverloc_image::synthetic::Texture;
+
+    #[test]
+    fn formats_and_ply() {
+        assert_eq!(disp_format(Path::new("a.PFM")).unwrap(), DispFormat::Pfm);
+        assert_eq!(disp_format(Path::new("a.png")).unwrap(), DispFormat::Png16);
+        assert!(disp_format(Path::new("a.tif")).is_err());
+        let t = Texture::new(2);
+        let l = t.render(64, 40);
+        let r = t.render_warped(64, 40, |x, y| (x + 6.0, y));
+        let opts = SgmOptions {
+            max_disparity: 16,
+            ..SgmOptions::default()
+        };
+        let map = sgm(&l, &r, &opts).unwrap();
+        let dir = std::env::temp_dir().join(format!("roverloc-stereo-{}", std::process::id()));
+        let p = dir.join("c.ply");
+        let n = write_ply(&p, &map, &l, &[100.0, 31.5, 19.5], 0.2, 0.3).unwrap();
+        assert!(n > 64 * 40 / 2, "{n}");
+        let bytes = std::fs::read(&p).unwrap();
+        let text = String::from_utf8_lossy(&bytes[..400]);
+        assert!(text.contains(&format!("element vertex {n}")));
+        let header = bytes
+            .windows(11)
+            .position(|w| w == b"end_header\n")
+            .unwrap()
+            + 11;
+        assert_eq!(bytes.len() - header, n * (12 + 3 + 24));
+        // z of the first point: B f / d ≈ 0.2 · 100 / 6.
+        let z = f32::from_le_bytes(bytes[header + 8..header + 12].try_into().unwrap());
+        assert!((z - 20.0 / 6.0).abs() < 0.2, "{z}");
+        write_disparity(&dir.join("d.png"), &map.disparity, DispFormat::Png16).unwrap();
+        write_disparity(&dir.join("d.pfm"), &map.disparity, DispFormat::Pfm).unwrap();
+        let back = roverloc_image::pfm::read_pfm(dir.join("d.pfm")).unwrap();
+        assert!(
+            back.data()
+                .iter()
+                .zip(map.disparity.data())
+                .all(|(a, b)| a == b || (!a.is_finite() && !b.is_finite()))
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
