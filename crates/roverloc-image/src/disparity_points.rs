@@ -73,7 +73,12 @@ pub fn disparity_points(
         .enumerate()
     {
         let d = f64::from(d);
-        if status[i] != PixelStatus::Valid || !s.is_finite() || !(d >= min_disparity) || d <= 0.0 {
+        if status[i] != PixelStatus::Valid
+            || !s.is_finite()
+            || d.is_nan()
+            || d < min_disparity
+            || d <= 0.0
+        {
             continue;
         }
         let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
