@@ -223,6 +223,47 @@ mod tests {
     }
 
     #[test]
+    fn a_fisheye_pair_rectifies_to_a_pinhole_with_aligned_rows() {
+        use roverloc_geom::camera::{Fisheye, FisheyeParams};
+        // A Hazcam-like Kannala–Brandt pair (about 110° across), 0.1 m baseline, toed in.
+        let fish = |k1: f64| {
+            Fisheye::new(FisheyeParams {
+                width: 240,
+                height: 180,
+                fx: 110.0,
+                fy: 110.0,
+                cx: 119.5,
+                cy: 89.5,
+                k1,
+                k2: 0.002,
+                ..FisheyeParams::default()
+            })
+            .unwrap()
+        };
+        let (cl, cr) = (fish(-0.02), fish(-0.015));
+        let R = So3::exp(&Vector3::new(0.0, 0.05, 0.01));
+        let c_r = Vector3::new(0.1, 0.002, 0.0);
+        let T_r_l = Se3::new(R, -(R.matrix() * c_r));
+        let rect = rectify(&cl, &cr, &T_r_l).unwrap();
+        let (ml, mr) = rectification_maps(&cl, &cr, &rect);
+        for p in [
+            Vector3::new(0.3, 0.2, 1.0),
+            Vector3::new(-0.4, 0.1, 1.5),
+            Vector3::new(0.0, 0.0, 3.0),
+        ] {
+            let (a, b) = rect.project_pair(&p).unwrap();
+            assert!((a.y - b.y).abs() < 1e-9);
+            assert!(((rect.R_rect_l * p).z - rect.depth_from_disparity(a.x - b.x)).abs() < 1e-9);
+            let raw_l = cl.project(&p).unwrap();
+            let raw_r = cr.project(&T_r_l.transform_point(&p)).unwrap();
+            let [x, y] = ml.get(a.x.round() as u32, a.y.round() as u32);
+            assert!((f64::from(x) - raw_l.x).abs() < 1.5 && (f64::from(y) - raw_l.y).abs() < 1.5);
+            let [x, y] = mr.get(b.x.round() as u32, b.y.round() as u32);
+            assert!((f64::from(x) - raw_r.x).abs() < 1.5 && (f64::from(y) - raw_r.y).abs() < 1.5);
+        }
+    }
+
+    #[test]
     fn degenerate_pairs_are_typed() {
         let c = cam(180.0, 0.0);
         let same = Se3::identity();

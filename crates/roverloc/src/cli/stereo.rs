@@ -336,9 +336,17 @@ mod tests {
             .unwrap()
             + 11;
         assert_eq!(bytes.len() - header, n * (12 + 3 + 24));
-        // z of the first point: B f / d ≈ 0.2 · 100 / 6.
-        let z = f32::from_le_bytes(bytes[header + 8..header + 12].try_into().unwrap());
-        assert!((z - 20.0 / 6.0).abs() < 0.2, "{z}");
+        // Median z of the points: B f / d = 0.2 · 100 / 6.
+        let mut z: Vec<f32> = bytes[header..]
+            .chunks_exact(39)
+            .map(|r| f32::from_le_bytes(r[8..12].try_into().unwrap()))
+            .collect();
+        z.sort_by(f32::total_cmp);
+        assert!(
+            (z[z.len() / 2] - 20.0 / 6.0).abs() < 0.05,
+            "{}",
+            z[z.len() / 2]
+        );
         write_disparity(&dir.join("d.png"), &map.disparity, DispFormat::Png16).unwrap();
         write_disparity(&dir.join("d.pfm"), &map.disparity, DispFormat::Pfm).unwrap();
         let back = roverloc_image::pfm::read_pfm(dir.join("d.pfm")).unwrap();
