@@ -36,8 +36,8 @@
 //! Standard deviation: near its minimum the aggregated cost is modelled as a negative
 //! log-likelihood `S(d) ≈ S(d̂) + (d − d̂)² / (2 λ σ²)`, so `σ = sqrt(λ / a)` with `a` the
 //! parabola's second difference and `λ` ([`SgmOptions::sigma_scale`]) a calibration
-//! constant of the cost (fitted on the DEV pairs, see `bench/stereo.sh`), floored at
-//! `sigma_min`. The uniqueness margin `(S₂ − S₁)/S₂` is returned as the confidence.
+//! constant of the cost, floored at `sigma_min`. The default `λ` is nominal: it has **not**
+//! yet been fitted against true disparity errors (to do: fit it on the simulator's pairs). The uniqueness margin `(S₂ − S₁)/S₂` is returned as the confidence.
 //!
 //! # Conventions and failure modes
 //!
