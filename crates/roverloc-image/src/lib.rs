@@ -20,11 +20,14 @@
 
 #![allow(non_snake_case)] // matrices are named as in the papers (R_src_dst, T_a_b)
 
+pub mod census;
 pub mod corners;
+pub mod disparity_points;
 pub mod epipolar_match;
 pub mod fast;
 pub mod filter;
 pub mod gradient;
+pub mod hole_filling;
 pub mod image;
 pub mod io;
 pub mod klt;
@@ -32,11 +35,14 @@ pub mod lsm;
 pub mod matching;
 pub mod ncc;
 pub mod orb;
+pub mod pfm;
 pub mod pyramid;
 pub mod rectify;
 pub mod remap;
 pub mod sample;
+pub mod sgm;
 pub mod sift;
+pub mod speckle;
 pub mod synthetic;
 pub mod tie_points;
 pub mod verify;
