@@ -754,8 +754,9 @@ fn descriptor(img: &GrayF32, xo: f32, yo: f32, scl: f32, theta: f32) -> Descript
             let mag = (gx * gx + gy * gy).sqrt() * (wy * ex[(j + radius) as usize]);
             let obin = ang * N as f32;
             // rbin, cbin > −1 and obin ≥ 0: truncation of the shifted values is the floor.
-            let r0 = (rbin + 1.0) as i32 - 1;
-            let c0 = (cbin + 1.0) as i32 - 1;
+            // The `min` guards f32 rounding: for rbin just below D, rbin + 1 rounds to D + 1.
+            let r0 = ((rbin + 1.0) as i32 - 1).min(D as i32 - 1);
+            let c0 = ((cbin + 1.0) as i32 - 1).min(D as i32 - 1);
             let o0 = obin as i32;
             let (fr, fc, fo) = (rbin - r0 as f32, cbin - c0 as f32, obin - o0 as f32);
             let o0 = if o0 >= N as i32 { o0 - N as i32 } else { o0 };

@@ -23,7 +23,6 @@ macro_rules! out {
 }
 
 mod cli;
-mod pointsim;
 
 use std::process::ExitCode;
 
@@ -33,7 +32,9 @@ use clap::{Parser, Subcommand};
 ///
 /// Examples:
 ///   roverloc demo                                  # the built-in simulated traverse
-///   roverloc demo --seed 7 --stations 8 --out out/ # another traverse
+///   roverloc demo --seed 7 --stations 5 --out out/ # another traverse
+///   roverloc adjust sim-data/stations/000 --json    # seed-002 block adjustment of a station
+///   roverloc localize sim-data/stations/000 sim-data/stations/001   # seed-000 localization
 ///   roverloc solve similarity --problems data/similarity.stripped.jsonl --out results.jsonl
 ///   roverloc match left.png right.png --out matches.csv --draw matches.png --json
 ///   roverloc ba problem-49-7776-pre.txt.bz2 --out solved.txt --loss huber --json
@@ -66,6 +67,10 @@ enum Command {
     Match(cli::matching::MatchArgs),
     /// Bundle adjustment of a BAL problem file (plain or .bz2); writes the refined BAL file.
     Ba(cli::ba::BaArgs),
+    /// Block adjustment of one station (seed 002): Classical-TR, BA+Geometry and joint-angle pseudo-observations.
+    Adjust(cli::adjust::AdjustArgs),
+    /// Station-to-station localization (seed 000) over two or more stations, chained.
+    Localize(cli::localize::LocalizeArgs),
     /// Benchmarks that reproduce the seeds' experiments.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -77,6 +82,8 @@ enum BenchCommand {
     Pnp(cli::bench_pnp::BenchPnpArgs),
     /// Image matching on rendered simulator images, scored against true correspondences.
     MatchSim(cli::bench_match_sim::BenchMatchSimArgs),
+    /// The station pipeline (adjustment and localization) on several simulated traverses.
+    Stations(cli::bench_stations::BenchStationsArgs),
 }
 
 fn main() -> ExitCode {
@@ -98,6 +105,9 @@ fn main() -> ExitCode {
         Command::Features(args) => cli::features::run(args),
         Command::Match(args) => cli::matching::run(args),
         Command::Ba(args) => cli::ba::run(args),
+        Command::Adjust(args) => cli::adjust::run(args),
+        Command::Localize(args) => cli::localize::run(args),
+        Command::Bench(BenchCommand::Stations(args)) => cli::bench_stations::run(args),
     };
     match result {
         Ok(code) => code,

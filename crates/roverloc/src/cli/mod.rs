@@ -1,13 +1,17 @@
 //! Subcommands of the `roverloc` binary, one module each, plus shared output helpers.
 
+pub mod adjust;
 pub mod ba;
 pub mod bench_match_sim;
 pub mod bench_pnp;
+pub mod bench_stations;
 pub mod camera;
 pub mod demo;
 pub mod features;
+pub mod localize;
 pub mod matching;
 pub mod output;
 pub mod rig;
 pub mod sim;
 pub mod solve;
+pub mod station;
