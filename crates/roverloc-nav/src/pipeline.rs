@@ -196,7 +196,8 @@ pub struct TraverseLocalization {
 }
 
 /// Localizes consecutive stations and chains them from `T_world_first` (the first station's
-/// pose, with zero covariance). A leg without a solution falls back to the telemetry's
+/// pose, with zero covariance). With `opts.prior_T_A_B` set (to any value), every leg is
+/// guided by the telemetered relative pose of its two stations. A leg without a solution falls back to the telemetry's
 /// relative pose with a loose covariance (σ 10 % of the distance + 5 cm, 1°) and a warning.
 pub fn localize_traverse(
     stations: &[(&Station, &StationResult)],
@@ -212,7 +213,13 @@ pub fn localize_traverse(
     };
     for w in stations.windows(2) {
         let ((sa, ra), (sb, rb)) = (w[0], w[1]);
-        let l = localize(&ra.points, &rb.points, opts).map_err(|e| e.to_string());
+        let lopts = LocalizeOptions {
+            prior_T_A_B: opts
+                .prior_T_A_B
+                .map(|_| sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover),
+            ..opts.clone()
+        };
+        let l = localize(&ra.points, &rb.points, &lopts).map_err(|e| e.to_string());
         let (T, C, Tu) = match &l {
             Ok(x) => (x.T_A_B, x.covariance, x.T_A_B_umeyama),
             Err(e) => {

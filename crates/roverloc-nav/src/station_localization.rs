@@ -10,7 +10,13 @@
 //!    the adjustment's σ̂0 plus the pose covariances of the views (the "complete" error model
 //!    of seed 002 eq. 7; range-dependent by construction: the covariance grows with the square
 //!    of the distance).
-//! 2. Matches between stations: the points' SIFT descriptors (ratio test, mutual check).
+//! 2. Matches between stations: the points' SIFT descriptors (ratio test, mutual check) —
+//!    globally, as seed 000 (no initial value), or, given the telemetered relative pose
+//!    ([`LocalizeOptions::prior_T_A_B`]), guided: each point of B is moved into A's frame by
+//!    the prior and matched among A's points within [`LocalizeOptions::prior_radius_m`]
+//!    (ratio test among those candidates, one A point per B point). The prior only restricts
+//!    the search; the pose comes from the points alone. Guided matching falls back to global
+//!    matching when it finds too few matches.
 //! 3. RANSAC (LO-RANSAC of [`roverloc_geom::ransac`]) on the 3D–3D matches: minimal samples of
 //!    3 solved by Umeyama, residual the Mahalanobis distance of `p_A − (s R p_B + t)` under
 //!    `Σ_A + R Σ_B Rᵀ` (threshold [`LocalizeOptions::inlier_mahalanobis`]); inliers refined by
@@ -96,6 +102,10 @@ pub struct LocalizeOptions {
     pub max_range_m: f64,
     /// RANSAC seed.
     pub seed: u64,
+    /// Telemetered `T_A_B` to guide the matching (module doc, step 2); `None`: global.
+    pub prior_T_A_B: Option<Se3>,
+    /// Search radius of the guided matching, metres.
+    pub prior_radius_m: f64,
 }
 
 impl Default for LocalizeOptions {
@@ -107,6 +117,8 @@ impl Default for LocalizeOptions {
             min_inliers: 6,
             max_range_m: 15.0,
             seed: 0,
+            prior_T_A_B: None,
+            prior_radius_m: 0.5,
         }
     }
 }
@@ -206,14 +218,27 @@ pub fn localize(
     let tm = std::time::Instant::now();
     let da: Vec<Descriptor> = a.iter().map(|p| p.descriptor).collect();
     let db: Vec<Descriptor> = b.iter().map(|p| p.descriptor).collect();
-    let m = match_l2(
-        &da,
-        &db,
-        &MatchOptions {
-            ratio: opts.ratio,
-            ..MatchOptions::default()
-        },
-    );
+    let global = || {
+        match_l2(
+            &da,
+            &db,
+            &MatchOptions {
+                ratio: opts.ratio,
+                ..MatchOptions::default()
+            },
+        )
+    };
+    let m = match &opts.prior_T_A_B {
+        Some(T) => {
+            let g = guided_matches(&a, &b, T, opts);
+            if g.len() >= opts.min_inliers.max(3) * 2 {
+                g
+            } else {
+                global()
+            }
+        }
+        None => global(),
+    };
     let time_matching_s = tm.elapsed().as_secs_f64();
     let ts = std::time::Instant::now();
     let pa: Vec<Vector3<f64>> = m.iter().map(|x| a[x.query].p_rover).collect();
@@ -273,6 +298,54 @@ pub fn localize(
         time_similarity_s,
         time_matching_s,
     })
+}
+
+/// Guided 3D matching (module doc, step 2): `query` indexes `a`, `train` indexes `b`.
+fn guided_matches(
+    a: &[&StationPoint],
+    b: &[&StationPoint],
+    T_A_B: &Se3,
+    opts: &LocalizeOptions,
+) -> Vec<roverloc_image::matching::Match> {
+    use rayon::prelude::*;
+    use roverloc_image::matching::{Match, MatchDescriptor};
+    let r2 = opts.prior_radius_m * opts.prior_radius_m;
+    // A's points sorted by x, for a window search.
+    let mut order: Vec<usize> = (0..a.len()).collect();
+    order.sort_by(|&i, &j| a[i].p_rover.x.total_cmp(&a[j].p_rover.x));
+    let xs: Vec<f64> = order.iter().map(|&i| a[i].p_rover.x).collect();
+    let mut m: Vec<Match> = b
+        .par_iter()
+        .enumerate()
+        .filter_map(|(j, pb)| {
+            let q = T_A_B.transform_point(&pb.p_rover);
+            let lo = xs.partition_point(|x| *x < q.x - opts.prior_radius_m);
+            let hi = xs.partition_point(|x| *x <= q.x + opts.prior_radius_m);
+            let (mut d1, mut d2, mut best) = (f32::INFINITY, f32::INFINITY, usize::MAX);
+            for &i in &order[lo..hi] {
+                if (a[i].p_rover - q).norm_squared() > r2 {
+                    continue;
+                }
+                let d = a[i].descriptor.distance(&pb.descriptor);
+                if d < d1 {
+                    d2 = d1;
+                    d1 = d;
+                    best = i;
+                } else if d < d2 {
+                    d2 = d;
+                }
+            }
+            (best != usize::MAX && d1 < opts.ratio * d2).then_some(Match {
+                query: best,
+                train: j,
+                distance: d1,
+                ratio: d1 / d2,
+            })
+        })
+        .collect();
+    m.sort_by(|x, y| x.query.cmp(&y.query).then(x.distance.total_cmp(&y.distance)));
+    m.dedup_by_key(|x| x.query);
+    m
 }
 
 /// The 6×6 right-tangent covariance of `T = (R, t)` from a similarity's `[t, δθ, s]`

@@ -20,6 +20,11 @@
 //!    [`TieOptions::stereo_tolerance_px`] (fixed stereo geometry, exact) or
 //!    [`TieOptions::cross_tolerance_px`] (cross pairs carry the joint-angle error). A model-free
 //!    check is used because the Hazcam is a fisheye (no fundamental matrix between pixels).
+//!    Navcam L – Hazcam L (pinhole vs fisheye, 3–4× scale change) is matched *guided*: every
+//!    left-Navcam feature with a stereo partner is intersected in its own pair, projected into
+//!    the Hazcam at the approximate poses, and matched to the Hazcam feature within
+//!    [`TieOptions::guided_radius_px`] whose descriptor is nearest, if that distance is below
+//!    [`TieOptions::guided_ratio`] times the distance to the nearest other Hazcam feature.
 //! 4. Tracks by union–find ([`roverloc_image::tie_points`]); a track with two features of one
 //!    image is dropped.
 //! 5. Forward intersection of every track ([`roverloc_geom::triangulation`]) in normalized
@@ -175,6 +180,11 @@ pub struct TieOptions {
     pub hazcam_overlap_deg: f64,
     /// Tie points per link between two camera pairs used by the adjustment.
     pub max_ties_per_link: usize,
+    /// Guided Navcam → Hazcam matching: search radius around the predicted pixel, pixels.
+    pub guided_radius_px: f64,
+    /// Guided matching: the best candidate's descriptor distance must be below this times the
+    /// distance to the nearest other feature of the image.
+    pub guided_ratio: f32,
     /// Image-point precision used for the intersection covariance, pixels.
     pub pixel_sigma_px: f64,
 }
@@ -197,6 +207,8 @@ impl Default for TieOptions {
             navcam_overlap_deg: 40.0,
             hazcam_overlap_deg: 80.0,
             max_ties_per_link: 100,
+            guided_radius_px: 8.0,
+            guided_ratio: 0.9,
             pixel_sigma_px: 0.2,
         }
     }
@@ -459,11 +471,43 @@ pub fn tie_points_from_features(
         ratio: opts.ratio,
         ..MatchOptions::default()
     };
+    let is_guided = |a: usize, b: usize| {
+        setup.images[a].role == CameraRole::NavcamL && setup.images[b].role == CameraRole::HazcamL
+    };
+    // Stereo points of every left-Navcam feature (for the guided matching).
+    let stereo_points: Vec<Vec<Option<Vector3<f64>>>> = setup
+        .images
+        .par_iter()
+        .enumerate()
+        .map(|(a, im)| {
+            let mut out = vec![None; features[a].pixels.len()];
+            if im.role != CameraRole::NavcamL || !pairs.iter().any(|&(x, y, _)| x == a && is_guided(x, y)) {
+                return out;
+            }
+            let b = a + 1; // the right image of the pair
+            let (fa, fb) = (&features[a], &features[b]);
+            for m in match_l2(&fa.descriptors, &fb.descriptors, &mopts) {
+                out[m.query] = check_pair(
+                    im,
+                    &setup.images[b],
+                    &fa.pixels[m.query],
+                    &fb.pixels[m.train],
+                    opts.stereo_tolerance_px,
+                    opts.depth_range_m,
+                );
+            }
+            out
+        })
+        .collect();
     let results: Vec<(LinkStats, Vec<((u32, u32), (u32, u32))>)> = pairs
         .par_iter()
         .map(|&(a, b, stereo)| {
             let (fa, fb) = (&features[a], &features[b]);
-            let putative = match_l2(&fa.descriptors, &fb.descriptors, &mopts);
+            let putative = if is_guided(a, b) {
+                guided_matches(&setup.images[b], fa, fb, &stereo_points[a], opts)
+            } else {
+                match_l2(&fa.descriptors, &fb.descriptors, &mopts)
+            };
             let tol = if stereo {
                 opts.stereo_tolerance_px
             } else {
@@ -545,6 +589,56 @@ pub fn tie_points_from_features(
         points,
         stats,
     }
+}
+
+/// Guided matching of the features `fa` (with stereo points `pts`, rover frame) into the
+/// image `b` (module doc, step 3).
+fn guided_matches(
+    b: &StationImage,
+    fa: &ImageFeatures,
+    fb: &ImageFeatures,
+    pts: &[Option<Vector3<f64>>],
+    opts: &TieOptions,
+) -> Vec<roverloc_image::matching::Match> {
+    use roverloc_image::matching::MatchDescriptor;
+    let T_b_rover = b.T_rover_cam.inverse();
+    let r2 = opts.guided_radius_px * opts.guided_radius_px;
+    let mut out: Vec<roverloc_image::matching::Match> = Vec::new();
+    for (q, p) in pts.iter().enumerate() {
+        let Some(p) = p else { continue };
+        let Some(pred) = b.camera.project(&T_b_rover.transform_point(p)) else {
+            continue;
+        };
+        // Best candidate within the radius, and the two nearest descriptors overall.
+        let mut best = (usize::MAX, f32::INFINITY);
+        let (mut g1, mut g2) = ((usize::MAX, f32::INFINITY), f32::INFINITY);
+        for (j, (px, d)) in fb.pixels.iter().zip(&fb.descriptors).enumerate() {
+            let dist = fa.descriptors[q].distance(d);
+            if (px - pred).norm_squared() <= r2 && dist < best.1 {
+                best = (j, dist);
+            }
+            if dist < g1.1 {
+                g2 = g1.1;
+                g1 = (j, dist);
+            } else if dist < g2 {
+                g2 = dist;
+            }
+        }
+        let other = if g1.0 == best.0 { g2 } else { g1.1 };
+        if best.0 != usize::MAX && best.1 < opts.guided_ratio * other {
+            out.push(roverloc_image::matching::Match {
+                query: q,
+                train: best.0,
+                distance: best.1,
+                ratio: best.1 / other,
+            });
+        }
+    }
+    // One Hazcam feature takes one Navcam feature: keep the nearest descriptor.
+    out.sort_by(|x, y| x.train.cmp(&y.train).then(x.distance.total_cmp(&y.distance)));
+    out.dedup_by_key(|m| m.train);
+    out.sort_by_key(|m| m.query);
+    out
 }
 
 fn blocks_of(setup: &StationSetup, p: &TiePoint) -> Vec<usize> {

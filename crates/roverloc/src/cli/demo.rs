@@ -21,7 +21,6 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use roverloc_data::Dataset;
 use roverloc_nav::pipeline::{StationResult, evaluate, localize_traverse, process_station};
-use roverloc_nav::station_localization::LocalizeOptions;
 use roverloc_sim::dataset::{DatasetOptions, write_dataset};
 use roverloc_sim::simulation::Simulation;
 use serde_json::{Value, json};
@@ -105,7 +104,7 @@ pub fn run_dataset(root: &Path, args: &PipelineArgs) -> Result<DatasetRun> {
         .context("the data set has no truth for every station")?;
     let t1 = Instant::now();
     let pairs: Vec<_> = done.iter().map(|(s, r)| (s, r)).collect();
-    let trav = localize_traverse(&pairs, truth[0].T_world_rover, &LocalizeOptions::default());
+    let trav = localize_traverse(&pairs, truth[0].T_world_rover, &args.localize_options());
     let t_localize = t1.elapsed().as_secs_f64();
     warnings.extend(trav.warnings.iter().cloned());
     let eval = evaluate_traverse(&trav, &truth);

@@ -21,7 +21,7 @@ use clap::Args;
 use roverloc_data::{StationTruth, load_station_dir};
 use roverloc_geom::lie::Se3;
 use roverloc_nav::pipeline::{TraverseLocalization, localize_traverse, process_station};
-use roverloc_nav::station_localization::{LocalizeOptions, pose_nees, position_nees};
+use roverloc_nav::station_localization::{pose_nees, position_nees};
 use serde_json::{Value, json};
 
 use super::output::write_atomic;
@@ -188,7 +188,7 @@ pub fn run(args: &LocalizeArgs) -> Result<ExitCode> {
     let t = localize_traverse(
         &pairs,
         inputs[0].station.telemetry.T_world_rover,
-        &LocalizeOptions::default(),
+        &args.pipeline.localize_options(),
     );
     warnings.extend(t.warnings.iter().cloned());
     let times: Vec<f64> = inputs.iter().map(|i| i.station.time_s).collect();

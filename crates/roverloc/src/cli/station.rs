@@ -31,9 +31,21 @@ pub struct PipelineArgs {
     /// Tie points per link between two camera pairs used by the adjustment.
     #[arg(long, default_value_t = 100)]
     pub ties_per_link: usize,
+    /// Match stations globally by descriptors only (seed 000, no initial value) instead of
+    /// guiding the search with the telemetered relative pose.
+    #[arg(long)]
+    pub no_telemetry_guidance: bool,
 }
 
 impl PipelineArgs {
+    /// Localization options (the prior's value is replaced per leg by the telemetry).
+    pub fn localize_options(&self) -> roverloc_nav::station_localization::LocalizeOptions {
+        roverloc_nav::station_localization::LocalizeOptions {
+            prior_T_A_B: (!self.no_telemetry_guidance).then(Se3::identity),
+            ..Default::default()
+        }
+    }
+
     /// Validated options.
     pub fn options(&self) -> anyhow::Result<StationOptions> {
         if !(self.joint_sigma_deg.is_finite() && self.joint_sigma_deg > 0.0) {
