@@ -262,8 +262,6 @@ struct Built {
     obs_source: Vec<(usize, usize)>,
     /// Problem camera of each setup image.
     camera_of_image: Vec<usize>,
-    /// Ties point index of each problem point.
-    point_source: Vec<usize>,
 }
 
 /// Union–find over camera-pair blocks linked by the used tie points; returns the blocks in
@@ -353,34 +351,43 @@ fn build(
     }
     if method == AdjustMethod::Proposed {
         for (k, p) in station.navcam_pairs.iter().enumerate() {
-            let cov = chain_prior_covariance(rig, &p.joint_angles_rad, opts).map_err(|e| {
-                match e {
+            let cov =
+                chain_prior_covariance(rig, &p.joint_angles_rad, opts).map_err(|e| match e {
                     NavError::Mast { what, .. } => NavError::Mast {
                         pair: p.index,
                         what,
                     },
                     e => e,
-                }
-            })?;
+                })?;
             problem.pose_priors.push(
-                PosePrior::new(k, block_T[k], &cov).map_err(|e| NavError::Problem(e.to_string()))?,
+                PosePrior::new(k, block_T[k], &cov)
+                    .map_err(|e| NavError::Problem(e.to_string()))?,
             );
         }
         if let Some(h) = hazcam_block {
             let cov = hazcam_prior_covariance(&block_T[h].inverse(), opts);
             problem.pose_priors.push(
-                PosePrior::new(h, block_T[h], &cov).map_err(|e| NavError::Problem(e.to_string()))?,
+                PosePrior::new(h, block_T[h], &cov)
+                    .map_err(|e| NavError::Problem(e.to_string()))?,
             );
         }
     }
     let w = nalgebra::Matrix2::identity() / opts.pixel_sigma_px;
     let mut obs_source = Vec::new();
-    let mut point_source = Vec::new();
+    // Observations in free blocks, and (BA+Geometry) in the fixed Hazcam, which ties the
+    // points to the datum.
+    let keep = |i: usize| {
+        let b = setup.block_of(i);
+        free[b] || (method == AdjustMethod::BaGeometry && Some(b) == hazcam_block)
+    };
     for (k, pt) in ties.points.iter().enumerate() {
         let obs: Vec<usize> = (0..pt.observations.len())
-            .filter(|&o| used[k][o] && free[setup.block_of(pt.observations[o].0)])
+            .filter(|&o| used[k][o] && keep(pt.observations[o].0))
             .collect();
-        if obs.len() < 2 {
+        let in_free = obs
+            .iter()
+            .any(|&o| free[setup.block_of(pt.observations[o].0)]);
+        if obs.len() < 2 || !in_free {
             continue;
         }
         let j = problem.points.len();
@@ -388,7 +395,6 @@ fn build(
             p_world: pt.p_rover,
             constant: false,
         });
-        point_source.push(k);
         for &o in &obs {
             let (i, px) = pt.observations[o];
             problem.observations.push(Observation {
@@ -400,33 +406,6 @@ fn build(
             obs_source.push((k, o));
         }
     }
-    // Observations of constant blocks still tie points to the datum (BA+Geometry's Hazcam).
-    if method == AdjustMethod::BaGeometry {
-        if let Some(h) = hazcam_block {
-            let have: std::collections::HashSet<usize> = point_source.iter().copied().collect();
-            let index: std::collections::HashMap<usize, usize> = point_source
-                .iter()
-                .enumerate()
-                .map(|(j, k)| (*k, j))
-                .collect();
-            for (k, pt) in ties.points.iter().enumerate() {
-                if !have.contains(&k) {
-                    continue;
-                }
-                for (o, (i, px)) in pt.observations.iter().enumerate() {
-                    if used[k][o] && setup.block_of(*i) == h {
-                        problem.observations.push(Observation {
-                            camera: camera_of_image[*i],
-                            point: index[&k],
-                            pixel: *px,
-                            sqrt_info: Some(w),
-                        });
-                        obs_source.push((k, o));
-                    }
-                }
-            }
-        }
-    }
     problem
         .validate()
         .map_err(|e| NavError::Problem(e.to_string()))?;
@@ -434,7 +413,6 @@ fn build(
         problem,
         obs_source,
         camera_of_image,
-        point_source,
     })
 }
 
@@ -510,10 +488,11 @@ fn solve_method(
             }
         })
         .collect();
-    let T_rover_hazcam_l = ties
-        .setup
-        .has_hazcam
-        .then(|| b.problem.poses[ties.setup.navcam_pairs].T_ref_world.inverse());
+    let T_rover_hazcam_l = ties.setup.has_hazcam.then(|| {
+        b.problem.poses[ties.setup.navcam_pairs]
+            .T_ref_world
+            .inverse()
+    });
     let result = MethodResult {
         method,
         pairs,
@@ -555,8 +534,7 @@ pub fn adjust_station(
             num_threads: 1,
             ..SolverOptions::default()
         };
-        roverloc_ba::solve(&mut b.problem, &sopts)
-            .map_err(|e| NavError::Problem(e.to_string()))?;
+        roverloc_ba::solve(&mut b.problem, &sopts).map_err(|e| NavError::Problem(e.to_string()))?;
         let res = residuals_px(&b.problem);
         let mut sorted: Vec<f64> = res.iter().copied().filter(|r| r.is_finite()).collect();
         sorted.sort_by(f64::total_cmp);
@@ -570,7 +548,6 @@ pub fn adjust_station(
             }
         }
     }
-    let _ = (&b.camera_of_image, &b.point_source);
     let time_robust = t0.elapsed().as_secs_f64();
     let (mut proposed, built, cov) = solve_method(
         ties,
@@ -631,7 +608,12 @@ pub fn adjust_station(
         .images
         .iter()
         .enumerate()
-        .map(|(i, _)| built.problem.T_cam_world(built.camera_of_image[i]).inverse())
+        .map(|(i, _)| {
+            built
+                .problem
+                .T_cam_world(built.camera_of_image[i])
+                .inverse()
+        })
         .collect();
     let pose_covariance = (0..ties.setup.images.len())
         .map(|i| cov[ties.setup.block_of(i)])
@@ -656,6 +638,182 @@ pub fn pose_errors(est: &Se3, truth: &Se3) -> (f64, f64) {
 }
 
 /// Pixel of a point in an image of the setup at the given pose (for reports and tests).
-pub fn project_in(camera: &roverloc_geom::camera::Camera, T_rover_cam: &Se3, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+pub fn project_in(
+    camera: &roverloc_geom::camera::Camera,
+    T_rover_cam: &Se3,
+    p: &Vector3<f64>,
+) -> Option<Vector2<f64>> {
     camera.project(&T_rover_cam.inverse().transform_point(p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::station_ties::{StationSetup, StationTies, TiePoint, TieStats, intersect};
+    use nalgebra::Vector3;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+    use rand_distr::{Distribution, Normal};
+    use roverloc_data::{HazcamPair, NavcamPair, Station, Telemetry};
+
+    /// A station of three Navcam pairs and the Hazcam over flat ground with exact image
+    /// points (plus 0.2 px noise) at the true poses and joint-angle telemetry off by ~0.3°.
+    fn synthetic(seed: u64) -> (Station, RoverModel, StationTies, Vec<Se3>) {
+        let rig = RoverModel::yutu2_like();
+        let mut rng = StdRng::seed_from_u64(seed);
+        let n = Normal::new(0.0, 1.0).unwrap();
+        let yaws = [-20.0f64, 0.0, 20.0];
+        let mut pairs = vec![];
+        let mut truth = vec![];
+        for (k, y) in yaws.iter().enumerate() {
+            let t = [0.0, y.to_radians(), (-30f64).to_radians()];
+            truth.push(rig.T_rover_navcam_l(&t).unwrap());
+            let s = 0.3f64.to_radians();
+            let tel: Vec<f64> = t.iter().map(|a| a + s * n.sample(&mut rng)).collect();
+            pairs.push(NavcamPair {
+                index: k,
+                left: format!("l{k}.png").into(),
+                right: format!("r{k}.png").into(),
+                joint_names: vec!["expand".into(), "yaw".into(), "pitch".into()],
+                joint_angles_rad: tel,
+            });
+        }
+        let station = Station {
+            dir: ".".into(),
+            file: "station.toml".into(),
+            index: 0,
+            time_s: 0.0,
+            telemetry: Telemetry {
+                imu_ypr_rad: [0.0; 3],
+                odometry_position_m: Vector3::zeros(),
+                odometer_distance_m: 0.0,
+                T_world_rover: Se3::identity(),
+            },
+            navcam_pairs: pairs,
+            hazcam_pair: Some(HazcamPair {
+                left: "hl.png".into(),
+                right: "hr.png".into(),
+            }),
+        };
+        let setup = StationSetup::new(&station, &rig).unwrap();
+        // True T_rover_cam of every image.
+        let mut T_true = vec![];
+        for T in &truth {
+            T_true.push(*T);
+            T_true.push(*T * rig.T_navcam_l_navcam_r());
+        }
+        T_true.push(rig.T_rover_hazcam_l());
+        T_true.push(rig.T_rover_hazcam_r());
+        let initial: Vec<Se3> = setup.images.iter().map(|i| i.T_rover_cam).collect();
+        let mut points = vec![];
+        for i in 0..40 {
+            for j in 0..40 {
+                let p = Vector3::new(
+                    1.2 + 0.15 * i as f64,
+                    -3.0 + 0.15 * j as f64,
+                    0.6 + 0.02 * ((i * 7 + j * 3) % 5) as f64,
+                );
+                let mut obs = vec![];
+                for (c, im) in setup.images.iter().enumerate() {
+                    let Some(px) = im.camera.project(&T_true[c].inverse().transform_point(&p))
+                    else {
+                        continue;
+                    };
+                    if im.camera.contains_pixel(&px) {
+                        let e = Vector2::new(n.sample(&mut rng), n.sample(&mut rng)) * 0.2;
+                        obs.push((c, px + e));
+                    }
+                }
+                let blocks: std::collections::BTreeSet<usize> =
+                    obs.iter().map(|(c, _)| setup.block_of(*c)).collect();
+                if obs.len() < 2 {
+                    continue;
+                }
+                let Some((q, cov)) = intersect(&setup.images, &initial, &obs, 0.2, None) else {
+                    continue;
+                };
+                points.push(TiePoint {
+                    observations: obs,
+                    descriptor: None,
+                    p_rover: q,
+                    cov_rover: cov,
+                    for_adjustment: blocks.len() > 1 && (i + j) % 3 == 0,
+                });
+            }
+        }
+        let ties = StationTies {
+            setup,
+            points,
+            stats: TieStats::default(),
+        };
+        (station, rig, ties, truth)
+    }
+
+    #[test]
+    fn pseudo_observations_beat_the_joint_chain_and_geometry_alone() {
+        let (mut tr, mut bg, mut pr) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        for seed in 0..3 {
+            let (station, rig, ties, truth) = synthetic(seed);
+            let a = adjust_station(&ties, &station, &rig, &AdjustOptions::default()).unwrap();
+            let bag = a.ba_geometry.as_ref().unwrap();
+            assert!(bag.pairs.iter().all(|p| p.adjusted));
+            for (k, T) in truth.iter().enumerate() {
+                for (acc, r) in [
+                    (&mut tr, &a.classical_tr),
+                    (&mut bg, bag),
+                    (&mut pr, &a.proposed),
+                ] {
+                    let (d, g) = pose_errors(&r.pairs[k].T_rover_navcam_l, T);
+                    acc[0] += d / 9.0;
+                    acc[1] += g / 9.0;
+                }
+            }
+            // σ0 near the simulated 0.2 px.
+            let s0 = a.proposed.sigma0_px.unwrap();
+            assert!((0.15..0.3).contains(&s0), "σ0 {s0}");
+            // The proposed pose σ is finite and small.
+            let sp = a.proposed.pairs[0].position_sigma_rover_m().unwrap();
+            assert!(sp.norm() < 5e-3, "{sp}");
+        }
+        eprintln!("mean δ / angle: TR {tr:?}, BA+G {bg:?}, proposed {pr:?}");
+        assert!(
+            pr[1] * 3.0 < tr[1],
+            "angle: proposed {} vs TR {}",
+            pr[1],
+            tr[1]
+        );
+        assert!(
+            pr[0] < tr[0],
+            "position: proposed {} vs TR {}",
+            pr[0],
+            tr[0]
+        );
+        // As in seed 002's Table I: the proposed method beats BA+Geometry in position. Here the
+        // Hazcam calibration is exact, so BA+Geometry's fixed Hazcam is a perfect datum and its
+        // angles are at least as good; both beat the chain by far.
+        assert!(pr[0] < bg[0], "position: proposed {pr:?} vs BA+G {bg:?}");
+        assert!(bg[1] * 3.0 < tr[1], "angle: BA+G {} vs TR {}", bg[1], tr[1]);
+    }
+
+    #[test]
+    fn chain_covariance_spans_the_joint_directions() {
+        let rig = RoverModel::yutu2_like();
+        let opts = AdjustOptions::default();
+        let t = [0.0, 0.2, -0.5];
+        let c = chain_prior_covariance(&rig, &t, &opts).unwrap();
+        // A 0.3° pitch error moves the pose along the covariance's dominant directions.
+        let T0 = rig.T_rover_navcam_l(&t).unwrap().inverse();
+        let mut t2 = t;
+        t2[2] += opts.joint_sigma_rad;
+        let d = rig.T_rover_navcam_l(&t2).unwrap().inverse().minus(&T0);
+        let m = (d.transpose() * c.try_inverse().unwrap() * d)[(0, 0)];
+        assert!(
+            (m - 1.0).abs() < 0.05,
+            "Mahalanobis² of a 1σ joint error: {m}"
+        );
+        // Orthogonal to the joints, the covariance is the small calibration term.
+        let eig = c.symmetric_eigen().eigenvalues;
+        let small = eig.iter().filter(|e| **e < 1e-8).count();
+        assert_eq!(small, 3, "{eig}");
+    }
 }

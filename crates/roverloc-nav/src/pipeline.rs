@@ -13,7 +13,7 @@ use crate::NavError;
 use crate::block_adjustment::{
     AdjustMethod, AdjustOptions, Adjustment, adjust_station, pose_errors,
 };
-use nalgebra::Matrix6;
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 use roverloc_geom::lie::Se3;
 
 use crate::station_localization::{
@@ -45,6 +45,12 @@ pub struct StationResult {
     pub points: Vec<StationPoint>,
     /// Warnings (also logged).
     pub warnings: Vec<String>,
+    /// Covariance of a common rotation of the whole Navcam block (rover axes, rad²): the mean
+    /// of the proposed per-pair attitude covariances. The station points share this error,
+    /// which their own covariances (independent per point) cannot carry.
+    pub frame_rotation_covariance: Matrix3<f64>,
+    /// Pivot of that rotation: the mean left-Navcam centre (rover frame).
+    pub frame_pivot_rover: Vector3<f64>,
     /// Seconds for the whole station.
     pub time_s: f64,
 }
@@ -116,6 +122,16 @@ pub fn process_station(
         .unwrap_or(opts.adjust.pixel_sigma_px)
         .max(opts.adjust.pixel_sigma_px);
     let points = station_points(&ties, &adjustment, sigma);
+    let (mut frame_rotation_covariance, mut frame_pivot_rover) =
+        (Matrix3::zeros(), Vector3::zeros());
+    let n = adjustment.proposed.pairs.len().max(1) as f64;
+    for p in &adjustment.proposed.pairs {
+        let r = p.T_rover_navcam_l.r();
+        if let Some(c) = p.covariance {
+            frame_rotation_covariance += r * c.fixed_view::<3, 3>(3, 3) * r.transpose() / n;
+        }
+        frame_pivot_rover += p.T_rover_navcam_l.translation / n;
+    }
     for w in &warnings {
         tracing::warn!("{w}");
     }
@@ -125,6 +141,8 @@ pub fn process_station(
         adjustment,
         points,
         warnings,
+        frame_rotation_covariance,
+        frame_pivot_rover,
         time_s: t0.elapsed().as_secs_f64(),
     })
 }
@@ -163,6 +181,25 @@ pub fn evaluate(adj: &Adjustment, truth: &StationTruth) -> Vec<MethodErrors> {
         }
     })
     .collect()
+}
+
+/// The part of a leg's covariance from the common rotation errors of the two stations' Navcam
+/// blocks: a rotation δ of A's block about its pivot `m_A` moves `T_A_B` by the left
+/// perturbation `[m_A × δ; δ]`, i.e. by `Ad(T⁻¹)[[m_A]×; I] δ` in its right tangent; one of B's
+/// block by the right perturbation `−[[m_B]×; I] δ`.
+pub fn frame_covariance(T_A_B: &Se3, a: &StationResult, b: &StationResult) -> Matrix6<f64> {
+    let lever = |m: &Vector3<f64>| {
+        let mut j = SMatrix::<f64, 6, 3>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.cross_matrix());
+        j.fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&Matrix3::identity());
+        j
+    };
+    let ja = T_A_B.inverse().adjoint() * lever(&a.frame_pivot_rover);
+    let jb = -lever(&b.frame_pivot_rover);
+    let m = ja * a.frame_rotation_covariance * ja.transpose()
+        + jb * b.frame_rotation_covariance * jb.transpose();
+    0.5 * (m + m.transpose())
 }
 
 /// One leg of a traverse.
@@ -221,7 +258,11 @@ pub fn localize_traverse(
         };
         let l = localize(&ra.points, &rb.points, &lopts).map_err(|e| e.to_string());
         let (T, C, Tu) = match &l {
-            Ok(x) => (x.T_A_B, x.covariance, x.T_A_B_umeyama),
+            Ok(x) => (
+                x.T_A_B,
+                x.covariance + frame_covariance(&x.T_A_B, ra, rb),
+                x.T_A_B_umeyama,
+            ),
             Err(e) => {
                 let msg = format!(
                     "stations {} → {}: {e}; the leg uses the telemetry",

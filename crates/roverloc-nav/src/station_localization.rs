@@ -343,7 +343,11 @@ fn guided_matches(
             })
         })
         .collect();
-    m.sort_by(|x, y| x.query.cmp(&y.query).then(x.distance.total_cmp(&y.distance)));
+    m.sort_by(|x, y| {
+        x.query
+            .cmp(&y.query)
+            .then(x.distance.total_cmp(&y.distance))
+    });
     m.dedup_by_key(|x| x.query);
     m
 }
@@ -353,7 +357,8 @@ fn guided_matches(
 pub fn se3_covariance_from_similarity(T: &Se3, C7: &SMatrix<f64, 7, 7>) -> Matrix6<f64> {
     let mut J = Matrix6::zeros();
     J.fixed_view_mut::<3, 3>(0, 0).copy_from(&T.r().transpose());
-    J.fixed_view_mut::<3, 3>(3, 3).copy_from(&Matrix3::identity());
+    J.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&Matrix3::identity());
     let c6: Matrix6<f64> = C7.fixed_view::<6, 6>(0, 0).into_owned();
     let m = J * c6 * J.transpose();
     0.5 * (m + m.transpose())
@@ -469,7 +474,10 @@ mod tests {
 
     #[test]
     fn chaining_composes_poses_and_grows_the_covariance() {
-        let T1 = Se3::new(So3::exp(&Vector3::new(0.0, 0.0, 0.3)), Vector3::new(1.0, 0.0, 0.0));
+        let T1 = Se3::new(
+            So3::exp(&Vector3::new(0.0, 0.0, 0.3)),
+            Vector3::new(1.0, 0.0, 0.0),
+        );
         let c = Matrix6::identity() * 1e-4;
         let (T2, c2) = chain(&Se3::identity(), &Matrix6::zeros(), &T1, &c);
         assert_eq!(T2, T1);

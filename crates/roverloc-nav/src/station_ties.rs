@@ -355,8 +355,12 @@ pub fn check_pair(
         return None;
     }
     let p = 0.5 * ((oa + s * da) + (ob + t * db));
-    let qa = a.camera.project(&a.T_rover_cam.inverse().transform_point(&p))?;
-    let qb = b.camera.project(&b.T_rover_cam.inverse().transform_point(&p))?;
+    let qa = a
+        .camera
+        .project(&a.T_rover_cam.inverse().transform_point(&p))?;
+    let qb = b
+        .camera
+        .project(&b.T_rover_cam.inverse().transform_point(&p))?;
     ((qa - pa).norm() <= tol_px && (qb - pb).norm() <= tol_px).then_some(p)
 }
 
@@ -429,11 +433,7 @@ pub fn station_features(
                 what: e.to_string(),
             })?;
             Ok(ImageFeatures {
-                pixels: f
-                    .keypoints
-                    .iter()
-                    .map(|k| Vector2::new(k.x, k.y))
-                    .collect(),
+                pixels: f.keypoints.iter().map(|k| Vector2::new(k.x, k.y)).collect(),
                 descriptors: f.descriptors,
             })
         })
@@ -481,7 +481,9 @@ pub fn tie_points_from_features(
         .enumerate()
         .map(|(a, im)| {
             let mut out = vec![None; features[a].pixels.len()];
-            if im.role != CameraRole::NavcamL || !pairs.iter().any(|&(x, y, _)| x == a && is_guided(x, y)) {
+            if im.role != CameraRole::NavcamL
+                || !pairs.iter().any(|&(x, y, _)| x == a && is_guided(x, y))
+            {
                 return out;
             }
             let b = a + 1; // the right image of the pair
@@ -635,7 +637,11 @@ fn guided_matches(
         }
     }
     // One Hazcam feature takes one Navcam feature: keep the nearest descriptor.
-    out.sort_by(|x, y| x.train.cmp(&y.train).then(x.distance.total_cmp(&y.distance)));
+    out.sort_by(|x, y| {
+        x.train
+            .cmp(&y.train)
+            .then(x.distance.total_cmp(&y.distance))
+    });
     out.dedup_by_key(|m| m.train);
     out.sort_by_key(|m| m.query);
     out

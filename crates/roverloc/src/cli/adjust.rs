@@ -57,7 +57,10 @@ pub fn run(args: &AdjustArgs) -> Result<ExitCode> {
         &args.out.join("adjustment.json"),
         (serde_json::to_string_pretty(&v)? + "\n").as_bytes(),
     )?;
-    write_atomic(&args.out.join("tie_points.csv"), tie_points_csv(&r).as_bytes())?;
+    write_atomic(
+        &args.out.join("tie_points.csv"),
+        tie_points_csv(&r).as_bytes(),
+    )?;
     if args.json {
         outln!("{}", serde_json::to_string(&v)?);
     } else {
@@ -66,7 +69,11 @@ pub fn run(args: &AdjustArgs) -> Result<ExitCode> {
             r.index,
             args.station.display(),
             r.ties.setup.navcam_pairs,
-            if r.ties.setup.has_hazcam { " + Hazcam" } else { ", no Hazcam" },
+            if r.ties.setup.has_hazcam {
+                " + Hazcam"
+            } else {
+                ", no Hazcam"
+            },
             r.ties.stats.tracks,
             r.ties.stats.cross_pair,
             r.ties.stats.selected,

@@ -28,7 +28,12 @@ pub struct BenchStationsArgs {
     #[arg(long, default_value = "target/bench/stations")]
     out: PathBuf,
     /// Scene seeds (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "1,2,3,4,5"
+    )]
     seeds: Vec<u64>,
     /// Stations per traverse.
     #[arg(long, default_value_t = 10)]
@@ -37,7 +42,12 @@ pub struct BenchStationsArgs {
     #[arg(long, default_value_t = 3.0)]
     spacing_m: f64,
     /// Mast yaws of the Navcam pairs, degrees.
-    #[arg(long, value_delimiter = ',', default_value = "-60,-40,-20,0,20,40,60")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "-60,-40,-20,0,20,40,60"
+    )]
     yaw_deg: Vec<f64>,
     /// Image size, pixels.
     #[arg(long, default_value_t = 512)]
@@ -105,18 +115,45 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
     };
     let mut mean = serde_json::Map::new();
     for (name, path) in [
-        ("navcam_position_error_mm.classical_tr", &["navcam_position_error_mm", "classical_tr"][..]),
-        ("navcam_position_error_mm.ba_geometry", &["navcam_position_error_mm", "ba_geometry"]),
-        ("navcam_position_error_mm.proposed", &["navcam_position_error_mm", "proposed"]),
-        ("navcam_angle_error_deg.classical_tr", &["navcam_angle_error_deg", "classical_tr"]),
-        ("navcam_angle_error_deg.ba_geometry", &["navcam_angle_error_deg", "ba_geometry"]),
-        ("navcam_angle_error_deg.proposed", &["navcam_angle_error_deg", "proposed"]),
+        (
+            "navcam_position_error_mm.classical_tr",
+            &["navcam_position_error_mm", "classical_tr"][..],
+        ),
+        (
+            "navcam_position_error_mm.ba_geometry",
+            &["navcam_position_error_mm", "ba_geometry"],
+        ),
+        (
+            "navcam_position_error_mm.proposed",
+            &["navcam_position_error_mm", "proposed"],
+        ),
+        (
+            "navcam_angle_error_deg.classical_tr",
+            &["navcam_angle_error_deg", "classical_tr"],
+        ),
+        (
+            "navcam_angle_error_deg.ba_geometry",
+            &["navcam_angle_error_deg", "ba_geometry"],
+        ),
+        (
+            "navcam_angle_error_deg.proposed",
+            &["navcam_angle_error_deg", "proposed"],
+        ),
         ("sigma0_px.ba_geometry", &["sigma0_px", "ba_geometry"]),
         ("sigma0_px.proposed", &["sigma0_px", "proposed"]),
         ("seconds_per_station", &["timings_s", "per_station"]),
-        ("similarity_s_per_leg", &["timings_s", "similarity_per_leg_mean"]),
-        ("relative_localization_error_pct.wtls", &["relative_localization_error_pct", "wtls"]),
-        ("relative_localization_error_pct.umeyama", &["relative_localization_error_pct", "umeyama"]),
+        (
+            "similarity_s_per_leg",
+            &["timings_s", "similarity_per_leg_mean"],
+        ),
+        (
+            "relative_localization_error_pct.wtls",
+            &["relative_localization_error_pct", "wtls"],
+        ),
+        (
+            "relative_localization_error_pct.umeyama",
+            &["relative_localization_error_pct", "umeyama"],
+        ),
         ("mean_position_nees", &["mean_position_nees"]),
         ("mean_leg_pose_nees", &["mean_leg_pose_nees"]),
     ] {

@@ -25,7 +25,7 @@ use roverloc_sim::dataset::{DatasetOptions, write_dataset};
 use roverloc_sim::simulation::Simulation;
 use serde_json::{Value, json};
 
-use super::localize::{evaluate_traverse, traverse_json, tum};
+use super::localize::{evaluate_traverse, traverse_json};
 use super::output::write_atomic;
 use super::station::{PipelineArgs, small_rig, small_scene, station_json};
 
@@ -48,7 +48,12 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 3.0)]
     spacing_m: f64,
     /// Mast yaws of the Navcam pairs at each station, degrees (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "-40,-20,0,20,40")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "-40,-20,0,20,40"
+    )]
     yaw_deg: Vec<f64>,
     /// Image size of all cameras, pixels (same fields of view as the built-in 1024-px rig).
     #[arg(long, default_value_t = 512)]
@@ -176,7 +181,6 @@ pub fn run_dataset(root: &Path, args: &PipelineArgs) -> Result<DatasetRun> {
             "similarity_per_leg_mean": mean(&similarity_s),
         },
     });
-    let _ = tum;
     Ok(DatasetRun { summary, stations })
 }
 

@@ -75,7 +75,8 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
     }
     let last = truth[n - 1].T_world_rover;
     let wtls = anchor(&t.T_world_rover[n - 1]);
-    let ume = truth[0].T_world_rover * (t.T_world_rover_umeyama[0].inverse() * t.T_world_rover_umeyama[n - 1]);
+    let ume = truth[0].T_world_rover
+        * (t.T_world_rover_umeyama[0].inverse() * t.T_world_rover_umeyama[n - 1]);
     let ew = (wtls.translation - last.translation).norm();
     let eu = (ume.translation - last.translation).norm();
     // NEES of every chained station position (χ²(3): mean 3, 95 % below 7.81).
@@ -184,7 +185,11 @@ pub fn run(args: &LocalizeArgs) -> Result<ExitCode> {
             args.stations.len()
         );
     }
-    let pairs: Vec<_> = inputs.iter().map(|i| &i.station).zip(results.iter()).collect();
+    let pairs: Vec<_> = inputs
+        .iter()
+        .map(|i| &i.station)
+        .zip(results.iter())
+        .collect();
     let t = localize_traverse(
         &pairs,
         inputs[0].station.telemetry.T_world_rover,
@@ -214,7 +219,13 @@ pub fn run(args: &LocalizeArgs) -> Result<ExitCode> {
     if args.json {
         outln!("{}", serde_json::to_string(&v)?);
     } else {
-        outln!("{:<10} {:>8} {:>8} {:>10}", "leg", "matches", "inliers", "source");
+        outln!(
+            "{:<10} {:>8} {:>8} {:>10}",
+            "leg",
+            "matches",
+            "inliers",
+            "source"
+        );
         for l in &t.legs {
             let (m, i) = l
                 .localization
@@ -225,14 +236,22 @@ pub fn run(args: &LocalizeArgs) -> Result<ExitCode> {
                 format!("{}→{}", l.stations.0, l.stations.1),
                 m,
                 i,
-                if l.localization.is_ok() { "wtls" } else { "telemetry" }
+                if l.localization.is_ok() {
+                    "wtls"
+                } else {
+                    "telemetry"
+                }
             );
         }
         if let Some(e) = v["evaluation"].as_object() {
             outln!(
                 "relative localization error: wtls {:.3} %, umeyama {:.3} % over {:.2} m; mean position NEES {:.2} (χ²₃ mean 3)",
-                e["relative_localization_error_pct"]["wtls"].as_f64().unwrap_or(f64::NAN),
-                e["relative_localization_error_pct"]["umeyama"].as_f64().unwrap_or(f64::NAN),
+                e["relative_localization_error_pct"]["wtls"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+                e["relative_localization_error_pct"]["umeyama"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
                 e["path_length_m"].as_f64().unwrap_or(f64::NAN),
                 e["mean_position_nees"].as_f64().unwrap_or(f64::NAN)
             );

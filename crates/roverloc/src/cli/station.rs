@@ -81,9 +81,11 @@ pub fn pose_json(T: &Se3) -> Value {
 
 /// A 6×6 matrix as six rows.
 pub fn mat6_json(m: &Matrix6<f64>) -> Value {
-    json!((0..6)
-        .map(|i| (0..6).map(|j| m[(i, j)]).collect::<Vec<_>>())
-        .collect::<Vec<_>>())
+    json!(
+        (0..6)
+            .map(|i| (0..6).map(|j| m[(i, j)]).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    )
 }
 
 fn vec3(v: Option<Vector3<f64>>) -> Value {
