@@ -24,7 +24,7 @@
 //!   proposed problem; observations with a reprojection error above
 //!   `max(outlier_floor_px, outlier_factor · RMS)` are dropped, and all methods then solve the
 //!   same cleaned tie points with plain least squares. σ̂0 (eq. 14, in pixels: `σ_px·√(vf)`)
-//!   and the pose covariances (eq. 15) come from [`roverloc_ba::covariance`].
+//!   and the pose covariances (eq. 15) come from [`roverloc_ba::covariance()`].
 //!
 //! Conventions: `T_a_b` maps frame b into frame a; pose covariances are 6×6 in the right
 //! tangent space `[ρ; φ]`; reported `T_rover_navcam_l` covariances are in its own right
@@ -432,6 +432,9 @@ fn residuals_px(p: &Problem<FixedCamera>) -> Vec<f64> {
         .collect()
 }
 
+/// A solved method: its result, the problem at the solution, the pose-block covariances.
+type Solved = (MethodResult, Built, Vec<Option<Matrix6<f64>>>);
+
 fn solve_method(
     ties: &StationTies,
     used: &[Vec<bool>],
@@ -440,7 +443,7 @@ fn solve_method(
     method: AdjustMethod,
     opts: &AdjustOptions,
     want_cov: bool,
-) -> Result<(MethodResult, Built, Vec<Option<Matrix6<f64>>>), NavError> {
+) -> Result<Solved, NavError> {
     let t0 = Instant::now();
     let mut b = build(ties, used, station, rig, method, opts)?;
     let sopts = SolverOptions {
@@ -542,7 +545,7 @@ pub fn adjust_station(
         let med = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
         let thr = opts.outlier_floor_px.max(opts.outlier_factor * 1.2 * med);
         for (r, &(k, o)) in res.iter().zip(&b.obs_source) {
-            if !(*r <= thr) && used[k][o] {
+            if (r.is_nan() || *r > thr) && used[k][o] {
                 used[k][o] = false;
                 rejected += 1;
             }

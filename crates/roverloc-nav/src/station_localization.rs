@@ -21,7 +21,7 @@
 //!    3 solved by Umeyama, residual the Mahalanobis distance of `p_A − (s R p_B + t)` under
 //!    `Σ_A + R Σ_B Rᵀ` (threshold [`LocalizeOptions::inlier_mahalanobis`]); inliers refined by
 //!    Umeyama.
-//! 4. The rigorous WTLS similarity on the inliers ([`roverloc_geom::similarity::wtls`]) with
+//! 4. The rigorous WTLS similarity on the inliers ([`roverloc_geom::similarity::wtls()`]) with
 //!    both covariance sets, giving `S_A_B` and its 7×7 covariance `[t, δθ, s]`; Umeyama on the
 //!    same inliers is kept as the seed's unweighted baseline.
 //! 5. Chaining: `T_world_k = T_world_{k−1} · T_{k−1,k}` with the right-tangent covariance

@@ -52,7 +52,7 @@ use roverloc_geom::rover::RoverModel;
 use roverloc_geom::triangulation::{Method, View, triangulate};
 use roverloc_image::matching::{MatchOptions, match_l2};
 use roverloc_image::sift::{Descriptor, SiftOptions, sift};
-use roverloc_image::tie_points::build_tracks;
+use roverloc_image::tie_points::{PairMatch, build_tracks};
 
 use crate::NavError;
 
@@ -345,7 +345,7 @@ pub fn check_pair(
     let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
     let (dw, ew) = (da.dot(&w), db.dot(&w));
     let den = aa * bb - ab * ab;
-    if !(den > 1e-12) {
+    if den.is_nan() || den <= 1e-12 {
         return None;
     }
     let s = (ab * ew - bb * dw) / den;
@@ -501,7 +501,7 @@ pub fn tie_points_from_features(
             out
         })
         .collect();
-    let results: Vec<(LinkStats, Vec<((u32, u32), (u32, u32))>)> = pairs
+    let results: Vec<(LinkStats, Vec<PairMatch>)> = pairs
         .par_iter()
         .map(|&(a, b, stereo)| {
             let (fa, fb) = (&features[a], &features[b]);

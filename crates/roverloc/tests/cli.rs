@@ -116,15 +116,7 @@ fn solve_similarity_missing_file_is_a_clear_error() {
 fn demo(dir: &std::path::Path, seed: &str) -> Value {
     // Two stations (the default three are sized for CI's release run).
     let run = bin()
-        .args([
-            "demo",
-            "--stations",
-            "2",
-            "--seed",
-            seed,
-            "--json",
-            "--out",
-        ])
+        .args(["demo", "--stations", "2", "--seed", seed, "--json", "--out"])
         .arg(dir)
         .output()
         .unwrap();

@@ -221,7 +221,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
             args.spacing_m
         );
     }
-    if args.yaw_deg.is_empty() || args.yaw_deg.iter().any(|y| !(y.abs() <= 180.0)) {
+    if args.yaw_deg.is_empty() || args.yaw_deg.iter().any(|y| y.is_nan() || y.abs() > 180.0) {
         bail!("--yaw-deg needs one or more yaws within ±180°");
     }
     if !(128..=2048).contains(&args.image_px) {
