@@ -29,7 +29,9 @@
 //! Conventions: `T_a_b` maps frame b into frame a; pose covariances are 6×6 in the right
 //! tangent space `[ρ; φ]`; reported `T_rover_navcam_l` covariances are in its own right
 //! tangent (camera axes). Failure modes: [`NavError`] for an invalid problem or a singular
-//! normal matrix; a station without a Hazcam pair has no BA+Geometry result.
+//! normal matrix; a station without a Hazcam pair, or with fewer than
+//! [`AdjustOptions::min_hazcam_ties`] tie points linking it to the Navcams, leaves the Hazcam
+//! out and has no BA+Geometry result.
 
 use std::time::Instant;
 
@@ -93,6 +95,10 @@ pub struct AdjustOptions {
     pub outlier_floor_px: f64,
     /// … or this many times the RMS reprojection error of the robust solve.
     pub outlier_factor: f64,
+    /// Fewest tie points linking the Navcams to the Hazcam for the Hazcam to enter the
+    /// adjustment; with fewer, its observations are left out (a handful of links cannot be
+    /// told from mismatches) and BA+Geometry, which needs it as the datum, is not run.
+    pub min_hazcam_ties: usize,
 }
 
 impl Default for AdjustOptions {
@@ -111,6 +117,7 @@ impl Default for AdjustOptions {
             max_iterations: 30,
             outlier_floor_px: 1.0,
             outlier_factor: 3.0,
+            min_hazcam_ties: 8,
         }
     }
 }
@@ -172,8 +179,10 @@ pub struct MethodResult {
 pub struct Adjustment {
     /// Classical-TR.
     pub classical_tr: MethodResult,
-    /// BA+Geometry (`None` without a Hazcam pair).
+    /// BA+Geometry (`None` without a Hazcam pair or with too few Navcam–Hazcam ties).
     pub ba_geometry: Option<MethodResult>,
+    /// Whether the Hazcam entered the adjustment ([`AdjustOptions::min_hazcam_ties`]).
+    pub hazcam_used: bool,
     /// The proposed method.
     pub proposed: MethodResult,
     /// Observations rejected as outliers.
@@ -527,6 +536,37 @@ pub fn adjust_station(
         .iter()
         .map(|p| vec![p.for_adjustment; p.observations.len()])
         .collect();
+    // The Hazcam link must be strong enough to be trusted.
+    let hazcam_ties = |used: &[Vec<bool>]| {
+        ties.points
+            .iter()
+            .zip(used)
+            .filter(|(p, u)| {
+                let blocks: Vec<usize> = p
+                    .observations
+                    .iter()
+                    .zip(u.iter())
+                    .filter(|(_, u)| **u)
+                    .map(|((i, _), _)| ties.setup.block_of(*i))
+                    .collect();
+                blocks.contains(&ties.setup.navcam_pairs)
+                    && blocks.iter().any(|b| *b < ties.setup.navcam_pairs)
+            })
+            .count()
+    };
+    let drop_hazcam = |used: &mut [Vec<bool>]| {
+        for (p, u) in ties.points.iter().zip(used.iter_mut()) {
+            for ((i, _), u) in p.observations.iter().zip(u.iter_mut()) {
+                if ties.setup.block_of(*i) == ties.setup.navcam_pairs {
+                    *u = false;
+                }
+            }
+        }
+    };
+    let mut use_hazcam = ties.setup.has_hazcam && hazcam_ties(&used) >= opts.min_hazcam_ties;
+    if ties.setup.has_hazcam && !use_hazcam {
+        drop_hazcam(&mut used);
+    }
     // Robust first pass of the proposed problem, then outlier removal.
     let mut b = build(ties, &used, station, rig, AdjustMethod::Proposed, opts)?;
     let mut rejected = 0;
@@ -551,6 +591,10 @@ pub fn adjust_station(
             }
         }
     }
+    if use_hazcam && hazcam_ties(&used) < opts.min_hazcam_ties {
+        use_hazcam = false;
+        drop_hazcam(&mut used);
+    }
     let time_robust = t0.elapsed().as_secs_f64();
     let (mut proposed, built, cov) = solve_method(
         ties,
@@ -562,7 +606,7 @@ pub fn adjust_station(
         true,
     )?;
     proposed.time_s += time_robust;
-    let ba_geometry = if ties.setup.has_hazcam {
+    let ba_geometry = if use_hazcam {
         Some(
             solve_method(
                 ties,
@@ -626,6 +670,7 @@ pub fn adjust_station(
         ba_geometry,
         proposed,
         rejected_observations: rejected,
+        hazcam_used: use_hazcam,
         T_rover_cam,
         pose_covariance,
     })

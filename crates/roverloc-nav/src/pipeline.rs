@@ -102,6 +102,12 @@ pub fn process_station(
         ));
     }
     let adjustment = adjust_station(&ties, station, rig, &opts.adjust)?;
+    if station.hazcam_pair.is_some() && !adjustment.hazcam_used {
+        warnings.push(format!(
+            "station {}: fewer than {} tie points link the Navcams to the Hazcam; the Hazcam is left out and BA+Geometry is not run",
+            station.index, opts.adjust.min_hazcam_ties
+        ));
+    }
     if let Some(g) = &adjustment.ba_geometry {
         let not: Vec<usize> = g
             .pairs

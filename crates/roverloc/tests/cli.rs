@@ -157,12 +157,14 @@ fn demo_on_rendered_stations_is_deterministic_and_adjust_localize_read_its_data_
     }
     let pos = &a["navcam_position_error_mm"];
     let ang = &a["navcam_angle_error_deg"];
-    for m in ["classical_tr", "ba_geometry", "proposed"] {
+    for m in ["classical_tr", "proposed"] {
         assert!(
             pos[m].as_f64().is_some() && ang[m].as_f64().is_some(),
             "{m}"
         );
     }
+    // BA+Geometry needs the Hazcam link; the key is there (null when no station had it).
+    assert!(pos.get("ba_geometry").is_some() && ang.get("ba_geometry").is_some());
     // The joint-angle pseudo-observations improve on the joint chain alone.
     assert!(
         ang["proposed"].as_f64().unwrap() < ang["classical_tr"].as_f64().unwrap(),
