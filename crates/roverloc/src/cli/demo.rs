@@ -147,12 +147,7 @@ pub fn run_dataset(root: &Path, args: &PipelineArgs) -> Result<DatasetRun> {
     let times: Vec<f64> = done.iter().map(|(s, _)| s.time_s).collect();
     let sim_time: Vec<f64> = done
         .iter()
-        .filter_map(|(_, r)| {
-            r.adjustment
-                .ba_geometry
-                .as_ref()
-                .map(|_| r.adjustment.proposed.time_s)
-        })
+        .map(|(_, r)| r.adjustment.proposed.time_s)
         .collect();
     let similarity_s: Vec<f64> = trav
         .legs
