@@ -23,7 +23,6 @@ macro_rules! out {
 }
 
 mod cli;
-mod pointsim;
 
 use std::process::ExitCode;
 
@@ -33,7 +32,9 @@ use clap::{Parser, Subcommand};
 ///
 /// Examples:
 ///   roverloc demo                                  # the built-in simulated traverse
-///   roverloc demo --seed 7 --stations 8 --out out/ # another traverse
+///   roverloc demo --seed 7 --stations 5 --out out/ # another traverse
+///   roverloc adjust sim-data/stations/000 --json    # seed-002 block adjustment of a station
+///   roverloc localize sim-data/stations/000 sim-data/stations/001   # seed-000 localization
 ///   roverloc solve similarity --problems data/similarity.stripped.jsonl --out results.jsonl
 ///   roverloc match left.png right.png --out matches.csv --draw matches.png --json
 ///   roverloc stereo left.png right.png --max-disp 64 --out disp.pfm --json
@@ -72,6 +73,10 @@ enum Command {
     Ba(cli::ba::BaArgs),
     /// Rover attitude on a DEM (--query) or the ranked sleep-site search (--from).
     Predict(cli::predict::PredictArgs),
+    /// Block adjustment of one station (seed 002): Classical-TR, BA+Geometry and joint-angle pseudo-observations.
+    Adjust(cli::adjust::AdjustArgs),
+    /// Station-to-station localization (seed 000) over two or more stations, chained.
+    Localize(cli::localize::LocalizeArgs),
     /// Benchmarks that reproduce the seeds' experiments.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -87,6 +92,8 @@ enum BenchCommand {
     Predict(cli::bench_predict::BenchPredictArgs),
     /// Semi-global matching timed on the stereo benchmark pairs; maps for score_dir.py.
     Stereo(cli::bench_stereo::BenchStereoArgs),
+    /// The station pipeline (adjustment and localization) on several simulated traverses.
+    Stations(cli::bench_stations::BenchStationsArgs),
 }
 
 fn main() -> ExitCode {
@@ -112,6 +119,9 @@ fn main() -> ExitCode {
         Command::Ba(args) => cli::ba::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
         Command::Bench(BenchCommand::Stereo(args)) => cli::bench_stereo::run(args),
+        Command::Adjust(args) => cli::adjust::run(args),
+        Command::Localize(args) => cli::localize::run(args),
+        Command::Bench(BenchCommand::Stations(args)) => cli::bench_stations::run(args),
     };
     match result {
         Ok(code) => code,

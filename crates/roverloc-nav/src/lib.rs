@@ -1,0 +1,91 @@
+//! Station pipelines of roverloc: what a ground team runs after every drive.
+//!
+//! | module | holds | source |
+//! |---|---|---|
+//! | [`camera_model`] | the roverloc camera models as fixed-intrinsics bundle-adjustment projections | — |
+//! | [`station_ties`] | tie points of one station: SIFT, geometric check at the telemetry poses, tracks, forward intersection with covariance, the seed's selection rule | seed 002 §3–5 |
+//! | [`block_adjustment`] | multiview block adjustment with joint-angle pseudo-observations; Classical-TR and BA+Geometry on the same tie points | seed 002 eqs. 8–15 |
+//! | [`station_localization`] | 3D–3D matches between stations, RANSAC, WTLS similarity with covariance, chaining, NEES | seed 000 |
+//! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth | — |
+//!
+//! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
+//! run the same on mission data arranged in the documented format (`docs/FORMATS.md`).
+//! Conventions: `docs/CONVENTIONS.md` (`T_a_b` maps frame b into a, metres, radians,
+//! right-perturbation covariances `[ρ; φ]`). Nothing here prints; progress and warnings go
+//! through `tracing` and the returned reports.
+//!
+//! Measured (release, shared 2-core machine under load; `roverloc bench stations --seeds
+//! 1,2,3,4,5 --stations 10`: 7 Navcam pairs at mast yaw −60…60°, pitch −30°, 512-px images,
+//! joint-angle noise 0.3°, stations 3 m apart), means over the 5 seeds of the means over all
+//! left Navcams:
+//!
+//! | | Classical-TR | BA+Geometry | proposed |
+//! |---|---|---|---|
+//! | δ, mm | 3.41 | 27.6 (only stations with ≥ 8 Navcam–Hazcam ties; none in seeds 1 and 3) | 1.12 |
+//! | angle error, deg | 0.467 | 0.754 | 0.137 |
+//! | σ̂0, px | — | 0.190 | 0.194 |
+//!
+//! 2.8 s per station (1.7–2.2 s of it SIFT; the adjustment 0.05–0.2 s). Localization over the
+//! 10-station traverses: relative localization error 0.43 % (WTLS; 0.19–0.72 % per seed) vs
+//! 1.14 % (Umeyama); mean position NEES of the chained stations 3.6 (χ²₃: 3), mean leg pose
+//! NEES 15.1 (χ²₆: 6, i.e. the leg covariances are about 2.5× optimistic); 1.4 ms per leg for
+//! RANSAC + WTLS + Umeyama. The Navcam ↔ Hazcam link is the weak part at 512 px: SIFT finds
+//! almost no correct matches across the 3–4× scale change, so BA+Geometry rarely has a datum.
+#![allow(non_snake_case)]
+#![deny(missing_docs)]
+
+pub mod block_adjustment;
+pub mod camera_model;
+pub mod pipeline;
+pub mod station_localization;
+pub mod station_ties;
+
+use std::path::PathBuf;
+
+/// Errors of the station pipelines.
+#[derive(Debug, thiserror::Error)]
+pub enum NavError {
+    /// A data-set file is invalid.
+    #[error(transparent)]
+    Data(#[from] roverloc_data::DataError),
+    /// The mast chain rejected a pair's joint angles.
+    #[error("Navcam pair {pair}: {what}")]
+    Mast {
+        /// Pair index.
+        pair: usize,
+        /// The chain's message.
+        what: String,
+    },
+    /// An image could not be read or does not fit its camera.
+    #[error("{}: {what}", path.display())]
+    Image {
+        /// The image.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// Feature extraction failed.
+    #[error("{}: features: {what}", path.display())]
+    Features {
+        /// The image.
+        path: PathBuf,
+        /// The detector's message.
+        what: String,
+    },
+    /// The adjustment problem is invalid or could not be solved.
+    #[error("block adjustment: {0}")]
+    Problem(String),
+    /// The similarity could not be estimated.
+    #[error("similarity: {0}")]
+    Similarity(String),
+    /// Too few tie points for a result.
+    #[error("too few {what}: need {needed}, got {got}")]
+    TooFewTiePoints {
+        /// Which tie points.
+        what: String,
+        /// Needed.
+        needed: usize,
+        /// Found.
+        got: usize,
+    },
+}
