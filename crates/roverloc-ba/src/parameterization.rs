@@ -21,7 +21,7 @@
 //! ```
 //!
 //! (`exp(r + δr) = R·exp(𝒥_r(r) δr)`, and `t + δt = t + R ρ` for `ρ = Rᵀ δt`), so
-//! `J_new = J_right · blockdiag(Rᵀ, 𝒥_r(r))` ([`tangent_map`]).
+//! `J_new = J_right · blockdiag(Rᵀ, 𝒥_r(r))` (`tangent_map`).
 //!
 //! Failure modes: near `|r| = π` the angle-axis vector of `R` is re-extracted by `log` at every
 //! linearisation (branch `|r| ≤ π`), so a step that crosses π is taken from the other branch —
