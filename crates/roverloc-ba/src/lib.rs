@@ -28,16 +28,18 @@
 //!
 //! BAL dev set against Ceres 2.1 in the same session (`python bench/peers/ba_ceres.py`: 50
 //! iterations at most, 1 thread, median CPU of 3 interleaved runs, costs scored by the shared
-//! `score.py`; shared 2-core machine under load, so ratios only), with the angle-axis pose
-//! parameterization that Ceres's BAL setup uses ([`PoseParameterization`]):
+//! `score.py`; quiet 2-core machine), with the angle-axis pose parameterization that Ceres's
+//! BAL setup uses ([`PoseParameterization`]):
 //!
 //! | problem | loss | final cost (steps) | Ceres (steps) | CPU ratio to Ceres |
 //! |---|---|---|---|---|
-//! | Ladybug 49-7776 | trivial | 1.334429e4 (32, converged) | 1.334432e4 (31) | 0.66 |
-//! | Ladybug 49-7776 | Huber(1) | 7.648939e3 (50) | 7.649720e3 (30, converged) | 1.16 |
-//! | Trafalgar 21-11315 | trivial | 3.037864e4 (8, converged) | 3.037865e4 (7) | 0.78 |
-//! | Trafalgar 21-11315 | Huber(1) | 1.369897e4 (50) | 1.369897e4 (50) | 0.80 |
+//! | Ladybug 49-7776 | trivial | 1.334429e4 (32, converged) | 1.334432e4 (31) | 0.77 |
+//! | Ladybug 49-7776 | Huber(1) | 7.648939e3 (50) | 7.649720e3 (30, converged) | 0.95 |
+//! | Trafalgar 21-11315 | trivial | 3.037864e4 (8, converged) | 3.037865e4 (7) | 0.53 |
+//! | Trafalgar 21-11315 | Huber(1) | 1.369897e4 (50) | 1.369897e4 (50) | 0.77 |
 //! | Dubrovnik 3-7 | trivial | 1.349025e-2 (50) | 1.349025e-2 (50) | – |
+//!
+//! Two threads cut the wall time 1.5–1.9× (same bits).
 //!
 //! ```
 //! use roverloc_ba::{SolverOptions, solve, io::bal::parse_bal};
