@@ -17,7 +17,7 @@
 //! not positive definite) or a non-finite value give `None`, which LM treats like a failed
 //! factorisation (shrink the trust region).
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 
 use crate::layout::Layout;
 
@@ -119,19 +119,21 @@ impl Pcg {
     /// Solves `S x ≈ rhs` (module docs); `None` on breakdown.
     pub(crate) fn solve(&mut self, s: &[f64], rhs: &[f64]) -> Option<Vec<f64>> {
         let n = self.n;
-        // Cholesky factors of the diagonal blocks (upper triangle mirrored).
-        let mut factors = Vec::with_capacity(self.diag.len());
+        // Inverses of the diagonal blocks (upper triangle mirrored), through their Cholesky
+        // factors, once per solve; applying them then allocates nothing per iteration.
+        let mut inverses = Vec::with_capacity(self.diag.len());
         for &(_, d, off) in &self.diag {
             let m = DMatrix::from_fn(d, d, |i, k| {
                 let (r, c) = if i <= k { (i, k) } else { (k, i) };
                 s[off + r * d + c]
             });
-            factors.push(m.cholesky()?);
+            inverses.push(m.cholesky()?.inverse());
         }
         let precondition = |r: &[f64], z: &mut [f64]| {
-            for (&(o, d, _), f) in self.diag.iter().zip(&factors) {
-                let v = f.solve(&DVector::from_column_slice(&r[o..o + d]));
-                z[o..o + d].copy_from_slice(v.as_slice());
+            for (&(o, d, _), inv) in self.diag.iter().zip(&inverses) {
+                for i in 0..d {
+                    z[o + i] = (0..d).map(|k| inv[(i, k)] * r[o + k]).sum();
+                }
             }
         };
         let b_norm = rhs.iter().map(|v| v * v).sum::<f64>().sqrt();

@@ -35,6 +35,7 @@
 //! image, or one smaller than the patch, gives no features; NaN samples give no corners there
 //! (every comparison with NaN is false).
 
+use std::borrow::Cow;
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
@@ -346,12 +347,13 @@ pub fn orb(img: &GrayF32, opts: &OrbOptions) -> Result<OrbFeatures, ImageError> 
         .par_iter()
         .map(|&(l, w, h, n)| {
             let level = if l == 0 {
-                img.clone()
+                Cow::Borrowed(img)
             } else {
-                resize_bilinear(img, w, h)?
+                Cow::Owned(resize_bilinear(img, w, h)?)
             };
+            let level: &GrayF32 = &level;
             let corners = detect_fast(
-                &level,
+                level,
                 &FastOptions {
                     threshold: opts.fast_threshold,
                     nonmax: true,
@@ -367,18 +369,18 @@ pub fn orb(img: &GrayF32, opts: &OrbOptions) -> Result<OrbFeatures, ImageError> 
             corners.truncate(2 * n);
             let mut scored: Vec<(f32, u32, u32)> = corners
                 .iter()
-                .map(|c| (harris_response(&level, c.x, c.y, opts.harris_k), c.x, c.y))
+                .map(|c| (harris_response(level, c.x, c.y, opts.harris_k), c.x, c.y))
                 .collect();
             scored.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.2, a.1).cmp(&(b.2, b.1))));
             scored.truncate(n);
-            let blur = separable(&level, &BLUR_7, &BLUR_7);
+            let blur = separable(level, &BLUR_7, &BLUR_7);
             let sx = f64::from(w0) / f64::from(w);
             let sy = f64::from(h0) / f64::from(h);
             let scale = opts.scale_factor.powi(l as i32);
             let mut kps = Vec::with_capacity(scored.len());
             let mut descs = Vec::with_capacity(scored.len());
             for &(response, x, y) in &scored {
-                let angle = ic_angle(&level, x, y, half as i32);
+                let angle = ic_angle(level, x, y, half as i32);
                 descs.push(describe(&blur, x, y, angle, pat));
                 kps.push(OrbKeypoint {
                     x: (f64::from(x) + 0.5) * sx - 0.5,

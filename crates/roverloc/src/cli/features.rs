@@ -70,40 +70,63 @@ pub fn sift_options(max: usize, contrast: f64, edge: f64, no_upsample: bool) -> 
     }
 }
 
-/// The keypoints as CSV (module docs).
-pub fn features_csv(f: &SiftFeatures) -> String {
+/// One CSV row per keypoint: `(x, y, scale, orientation_rad, response, octave)`.
+type Row = (f64, f64, f64, f64, f64, i64);
+
+/// The keypoint rows as CSV in the columns of the module docs (orientation in degrees); the
+/// response in fixed notation (SIFT's DoG contrast) or, with `scientific`, in exponent notation
+/// (ORB's Harris response, often below 1e-4).
+fn keypoints_csv(rows: impl Iterator<Item = Row>, scientific: bool) -> String {
     let mut s = String::from("x,y,scale,orientation_deg,response,octave\n");
-    for k in &f.keypoints {
-        let _ = writeln!(
-            s,
-            "{:.3},{:.3},{:.4},{:.3},{:.6},{}",
-            k.x,
-            k.y,
-            k.sigma,
-            k.orientation.to_degrees(),
-            k.response,
-            k.octave
-        );
+    for (x, y, scale, orientation, response, octave) in rows {
+        let deg = orientation.to_degrees();
+        let _ = if scientific {
+            writeln!(
+                s,
+                "{x:.3},{y:.3},{scale:.4},{deg:.3},{response:.6e},{octave}"
+            )
+        } else {
+            writeln!(
+                s,
+                "{x:.3},{y:.3},{scale:.4},{deg:.3},{response:.6},{octave}"
+            )
+        };
     }
     s
 }
 
-/// ORB keypoints as CSV, in the columns of [`features_csv`] (module docs).
+/// SIFT keypoints as CSV (module docs).
+pub fn features_csv(f: &SiftFeatures) -> String {
+    keypoints_csv(
+        f.keypoints.iter().map(|k| {
+            (
+                k.x,
+                k.y,
+                k.sigma,
+                k.orientation,
+                k.response,
+                i64::from(k.octave),
+            )
+        }),
+        false,
+    )
+}
+
+/// ORB keypoints as CSV, in the same columns (module docs: `scale` is half the patch size).
 pub fn orb_features_csv(f: &OrbFeatures) -> String {
-    let mut s = String::from("x,y,scale,orientation_deg,response,octave\n");
-    for k in &f.keypoints {
-        let _ = writeln!(
-            s,
-            "{:.3},{:.3},{:.4},{:.3},{:.6e},{}",
-            k.x,
-            k.y,
-            0.5 * k.size,
-            k.angle.to_degrees(),
-            k.response,
-            k.level
-        );
-    }
-    s
+    keypoints_csv(
+        f.keypoints.iter().map(|k| {
+            (
+                k.x,
+                k.y,
+                0.5 * k.size,
+                k.angle,
+                f64::from(k.response),
+                k.level as i64,
+            )
+        }),
+        true,
+    )
 }
 
 /// Runs `roverloc features`.
