@@ -6,11 +6,11 @@
 
 use plotters::prelude::*;
 
+use crate::ReportError;
 use crate::figure::{self, BLUE, Bounds, ORANGE, plot_err};
 use crate::html::{Legend, figure_block, table_wrap};
 use crate::input::AttitudeComparison;
 use crate::text::{esc, num};
-use crate::ReportError;
 
 fn diff(p: Option<f64>, t: Option<f64>) -> Option<f64> {
     match (p, t) {
@@ -31,29 +31,42 @@ pub fn rms(values: impl IntoIterator<Item = Option<f64>>) -> Option<f64> {
 
 /// The attitude section body.
 pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
-    let pairs = |f: fn(&crate::input::AttitudeRow) -> (Option<f64>, Option<f64>)| -> Vec<(f64, f64)> {
-        a.rows
-            .iter()
-            .map(f)
-            .filter_map(|(p, t)| match (p, t) {
-                (Some(p), Some(t)) if p.is_finite() && t.is_finite() => Some((t, p)),
-                _ => None,
-            })
-            .collect()
-    };
+    let pairs =
+        |f: fn(&crate::input::AttitudeRow) -> (Option<f64>, Option<f64>)| -> Vec<(f64, f64)> {
+            a.rows
+                .iter()
+                .map(f)
+                .filter_map(|(p, t)| match (p, t) {
+                    (Some(p), Some(t)) if p.is_finite() && t.is_finite() => Some((t, p)),
+                    _ => None,
+                })
+                .collect()
+        };
     let pitch = pairs(|r| (r.predicted_pitch_deg, r.true_pitch_deg));
     let roll = pairs(|r| (r.predicted_roll_deg, r.true_roll_deg));
-    let has_truth = a.rows.iter().any(|r| r.true_pitch_deg.is_some() || r.true_roll_deg.is_some());
+    let has_truth = a
+        .rows
+        .iter()
+        .any(|r| r.true_pitch_deg.is_some() || r.true_roll_deg.is_some());
     let mut out = String::new();
     if !pitch.is_empty() || !roll.is_empty() {
-        let raw = Bounds::of(pitch.iter().chain(&roll).flat_map(|(t, p)| [(*t, *p), (*p, *t)])).unwrap();
+        let raw = Bounds::of(
+            pitch
+                .iter()
+                .chain(&roll)
+                .flat_map(|(t, p)| [(*t, *p), (*p, *t)]),
+        )
+        .unwrap();
         let lo = raw.h.0.min(raw.v.0);
         let hi = raw.h.1.max(raw.v.1);
         let pad = (0.08 * (hi - lo)).max(0.5);
         let (lo, hi) = (lo - pad, hi + pad);
         let side = 380;
         let (w, h) = figure::chart_size(side, side);
-        let b = Bounds { h: (lo, hi), v: (lo, hi) };
+        let b = Bounds {
+            h: (lo, hi),
+            v: (lo, hi),
+        };
         let mut svg = String::new();
         {
             let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
@@ -66,13 +79,25 @@ pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
                 .map_err(plot_err)?;
             figure::style_mesh(&mut chart, "True (°)", "Predicted (°)", b, true)?;
             chart
-                .draw_series(DashedLineSeries::new(vec![(lo, lo), (hi, hi)], 5, 4, RGBColor(156, 163, 175).stroke_width(1)))
+                .draw_series(DashedLineSeries::new(
+                    vec![(lo, lo), (hi, hi)],
+                    5,
+                    4,
+                    RGBColor(156, 163, 175).stroke_width(1),
+                ))
                 .map_err(plot_err)?;
             chart
-                .draw_series(pitch.iter().map(|p| Circle::new(*p, 5, BLUE.mix(0.85).filled())))
+                .draw_series(
+                    pitch
+                        .iter()
+                        .map(|p| Circle::new(*p, 5, BLUE.mix(0.85).filled())),
+                )
                 .map_err(plot_err)?;
             chart
-                .draw_series(roll.iter().map(|p| TriangleMarker::new(*p, 6, ORANGE.mix(0.9).filled())))
+                .draw_series(
+                    roll.iter()
+                        .map(|p| TriangleMarker::new(*p, 6, ORANGE.mix(0.9).filled())),
+                )
                 .map_err(plot_err)?;
             root.present().map_err(plot_err)?;
         }
@@ -97,7 +122,11 @@ pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
     }
     h.push_str("</tr></thead><tbody>");
     for r in &a.rows {
-        h.push_str(&format!("<tr><td>{}</td><td class=\"n sep\">{}</td>", esc(&r.label), num(r.predicted_pitch_deg, 2)));
+        h.push_str(&format!(
+            "<tr><td>{}</td><td class=\"n sep\">{}</td>",
+            esc(&r.label),
+            num(r.predicted_pitch_deg, 2)
+        ));
         if has_truth {
             h.push_str(&format!(
                 "<td class=\"n\">{}</td><td class=\"n\">{}</td>",
@@ -105,7 +134,10 @@ pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
                 num(diff(r.predicted_pitch_deg, r.true_pitch_deg), 2)
             ));
         }
-        h.push_str(&format!("<td class=\"n sep\">{}</td>", num(r.predicted_roll_deg, 2)));
+        h.push_str(&format!(
+            "<td class=\"n sep\">{}</td>",
+            num(r.predicted_roll_deg, 2)
+        ));
         if has_truth {
             h.push_str(&format!(
                 "<td class=\"n\">{}</td><td class=\"n\">{}</td>",
@@ -116,8 +148,14 @@ pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
         h.push_str("</tr>");
     }
     if has_truth && !a.rows.is_empty() {
-        let rp = rms(a.rows.iter().map(|r| diff(r.predicted_pitch_deg, r.true_pitch_deg)));
-        let rr = rms(a.rows.iter().map(|r| diff(r.predicted_roll_deg, r.true_roll_deg)));
+        let rp = rms(a
+            .rows
+            .iter()
+            .map(|r| diff(r.predicted_pitch_deg, r.true_pitch_deg)));
+        let rr = rms(a
+            .rows
+            .iter()
+            .map(|r| diff(r.predicted_roll_deg, r.true_roll_deg)));
         h.push_str(&format!(
             "<tr class=\"mean\"><td>RMS error</td><td class=\"n sep\"></td><td class=\"n\"></td><td class=\"n\">{}</td><td class=\"n sep\"></td><td class=\"n\"></td><td class=\"n\">{}</td></tr>",
             num(rp, 2),
@@ -129,7 +167,9 @@ pub fn section(a: &AttitudeComparison) -> Result<String, ReportError> {
     if out.is_empty() {
         Ok(table)
     } else {
-        Ok(format!("<div class=\"two\"><div>{out}</div><div>{table}</div></div>"))
+        Ok(format!(
+            "<div class=\"two\"><div>{out}</div><div>{table}</div></div>"
+        ))
     }
 }
 
@@ -139,7 +179,10 @@ mod tests {
 
     #[test]
     fn rms_skips_missing() {
-        assert_eq!(rms([Some(3.0), None, Some(-4.0), Some(f64::NAN)]), Some((12.5f64).sqrt()));
+        assert_eq!(
+            rms([Some(3.0), None, Some(-4.0), Some(f64::NAN)]),
+            Some((12.5f64).sqrt())
+        );
         assert_eq!(rms([None]), None);
     }
 }

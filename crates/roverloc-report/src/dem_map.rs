@@ -17,11 +17,11 @@
 
 use plotters::prelude::*;
 
+use crate::ReportError;
 use crate::figure::{self, Bounds, INK, PATH_COLORS, ROVER, SITE, centered, plot_err};
 use crate::html::{Legend, figure_block};
 use crate::input::DemMap;
 use crate::png::{data_uri, encode_png, reduce, reduction_factor};
-use crate::ReportError;
 
 /// The largest raster side embedded without reduction, px.
 pub const MAX_SIDE: usize = 800;
@@ -32,10 +32,16 @@ const PLACEHOLDER: RGBColor = RGBColor(1, 2, 3);
 pub fn validate(d: &DemMap) -> Result<(), ReportError> {
     let r = &d.hillshade;
     if r.rows == 0 || r.cols == 0 {
-        return Err(ReportError::BadRaster(format!("hillshade is {} × {} (empty)", r.rows, r.cols)));
+        return Err(ReportError::BadRaster(format!(
+            "hillshade is {} × {} (empty)",
+            r.rows, r.cols
+        )));
     }
     if r.channels != 1 && r.channels != 3 {
-        return Err(ReportError::BadRaster(format!("hillshade has {} channels (1 or 3 needed)", r.channels)));
+        return Err(ReportError::BadRaster(format!(
+            "hillshade has {} channels (1 or 3 needed)",
+            r.channels
+        )));
     }
     let n = r.rows * r.cols * usize::from(r.channels);
     if r.pixels.len() != n {
@@ -47,7 +53,11 @@ pub fn validate(d: &DemMap) -> Result<(), ReportError> {
             r.channels
         )));
     }
-    if !(d.cell_m.is_finite() && d.cell_m > 0.0 && d.origin[0].is_finite() && d.origin[1].is_finite()) {
+    if !(d.cell_m.is_finite()
+        && d.cell_m > 0.0
+        && d.origin[0].is_finite()
+        && d.origin[1].is_finite())
+    {
         return Err(ReportError::BadRaster(
             "DEM georeference: origin must be finite and cell_m finite and positive".into(),
         ));
@@ -109,7 +119,10 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
     let b = raster_bounds(d);
     let (e_span, n_span) = (b.h.1 - b.h.0, b.v.1 - b.v.0);
     let s = (640.0 / e_span).min(600.0 / n_span);
-    let (pw, ph) = ((e_span * s).round().max(120.0) as u32, (n_span * s).round().max(120.0) as u32);
+    let (pw, ph) = (
+        (e_span * s).round().max(120.0) as u32,
+        (n_span * s).round().max(120.0) as u32,
+    );
     let (w, h) = figure::chart_size(pw, ph);
     let extent = b.extent();
 
@@ -153,16 +166,26 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
                 Some(k) => k,
                 None => {
                     labels.push(&p.label);
-                    legend.line(&p.label, PATH_COLORS[(labels.len() - 1) % PATH_COLORS.len()], false);
+                    legend.line(
+                        &p.label,
+                        PATH_COLORS[(labels.len() - 1) % PATH_COLORS.len()],
+                        false,
+                    );
                     labels.len() - 1
                 }
             };
             let color = PATH_COLORS[k % PATH_COLORS.len()];
             chart
-                .draw_series(std::iter::once(PathElement::new(pts.clone(), WHITE.mix(0.75).stroke_width(5))))
+                .draw_series(std::iter::once(PathElement::new(
+                    pts.clone(),
+                    WHITE.mix(0.75).stroke_width(5),
+                )))
                 .map_err(plot_err)?;
             chart
-                .draw_series(std::iter::once(PathElement::new(pts, color.stroke_width(3))))
+                .draw_series(std::iter::once(PathElement::new(
+                    pts,
+                    color.stroke_width(3),
+                )))
                 .map_err(plot_err)?;
         }
 
@@ -181,11 +204,18 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
                 let (hl, hw) = (0.3 * len, 0.16 * len);
                 let base = (tip.0 - hl * ue, tip.1 - hl * un);
                 chart
-                    .draw_series(std::iter::once(PathElement::new(vec![p, base], SITE.stroke_width(3))))
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![p, base],
+                        SITE.stroke_width(3),
+                    )))
                     .map_err(plot_err)?;
                 chart
                     .draw_series(std::iter::once(Polygon::new(
-                        vec![tip, (base.0 + hw * un, base.1 - hw * ue), (base.0 - hw * un, base.1 + hw * ue)],
+                        vec![
+                            tip,
+                            (base.0 + hw * un, base.1 - hw * ue),
+                            (base.0 - hw * un, base.1 + hw * ue),
+                        ],
                         SITE.filled(),
                     )))
                     .map_err(plot_err)?;
@@ -203,14 +233,23 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
             legend.marker("ranked site (heading)", SITE, "arrow");
         }
 
-        if let Some(rv) = d.rover.filter(|r| r.position.iter().all(|v| v.is_finite()) && r.yaw_deg.is_finite()) {
+        if let Some(rv) = d
+            .rover
+            .filter(|r| r.position.iter().all(|v| v.is_finite()) && r.yaw_deg.is_finite())
+        {
             let (ue, un) = heading(rv.yaw_deg);
             let p = en(rv.position);
             let l = 0.045 * extent;
             let tri = vec![
                 (p.0 + l * ue, p.1 + l * un),
-                (p.0 - 0.6 * l * ue + 0.5 * l * un, p.1 - 0.6 * l * un - 0.5 * l * ue),
-                (p.0 - 0.6 * l * ue - 0.5 * l * un, p.1 - 0.6 * l * un + 0.5 * l * ue),
+                (
+                    p.0 - 0.6 * l * ue + 0.5 * l * un,
+                    p.1 - 0.6 * l * un - 0.5 * l * ue,
+                ),
+                (
+                    p.0 - 0.6 * l * ue - 0.5 * l * un,
+                    p.1 - 0.6 * l * un + 0.5 * l * ue,
+                ),
             ];
             chart
                 .draw_series(std::iter::once(Polygon::new(tri.clone(), ROVER.filled())))
@@ -218,7 +257,10 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
             let mut outline = tri.clone();
             outline.push(tri[0]);
             chart
-                .draw_series(std::iter::once(PathElement::new(outline, WHITE.stroke_width(2))))
+                .draw_series(std::iter::once(PathElement::new(
+                    outline,
+                    WHITE.stroke_width(2),
+                )))
                 .map_err(plot_err)?;
             legend.marker("rover (heading)", ROVER, "triangle");
         }
@@ -241,7 +283,10 @@ pub fn figure(d: &DemMap) -> Result<String, ReportError> {
         ));
     }
     let svg = replace_placeholder(&svg, &images)?;
-    let svg = figure::label_svg(&svg, "DEM hillshade with feasible cells, ranked sites and paths, north up");
+    let svg = figure::label_svg(
+        &svg,
+        "DEM hillshade with feasible cells, ranked sites and paths, north up",
+    );
     let mut caption = format!(
         "Hillshade of the DEM, {} × {} cells of {} cm (north up, east right, equal scale).",
         r.rows,
@@ -272,7 +317,11 @@ fn replace_placeholder(svg: &str, images: &str) -> Result<String, ReportError> {
             .find("/>")
             .ok_or_else(|| ReportError::Plot("raster placeholder not closed".into()))?
         + 2;
-    let end = if svg[end..].starts_with('\n') { end + 1 } else { end };
+    let end = if svg[end..].starts_with('\n') {
+        end + 1
+    } else {
+        end
+    };
     Ok(format!("{}{images}{}", &svg[..start], &svg[end..]))
 }
 
@@ -283,7 +332,12 @@ mod tests {
 
     fn tiny() -> DemMap {
         DemMap {
-            hillshade: Raster { rows: 3, cols: 4, channels: 1, pixels: vec![128; 12] },
+            hillshade: Raster {
+                rows: 3,
+                cols: 4,
+                channels: 1,
+                pixels: vec![128; 12],
+            },
             origin: [10.0, -2.0],
             cell_m: 0.5,
             ..DemMap::default()
@@ -327,8 +381,14 @@ mod tests {
     #[test]
     fn the_figure_embeds_both_rasters_under_the_overlays() {
         let mut d = tiny();
-        d.feasible = Some(vec![true, false, true, false, true, false, true, false, true, false, true, false]);
-        d.sites.push(crate::input::SiteMarker { rank: 1, position: [9.5, -1.0], yaw_deg: Some(45.0) });
+        d.feasible = Some(vec![
+            true, false, true, false, true, false, true, false, true, false, true, false,
+        ]);
+        d.sites.push(crate::input::SiteMarker {
+            rank: 1,
+            position: [9.5, -1.0],
+            yaw_deg: Some(45.0),
+        });
         let html = figure(&d).unwrap();
         assert_eq!(html.matches("<image ").count(), 2);
         assert!(!html.contains("#010203"));

@@ -9,7 +9,9 @@ use crate::input::*;
 /// Terrain height (m, up) of the example at a local plan offset `(dn, de)` from the DEM
 /// centre.
 fn height(dn: f64, de: f64) -> f64 {
-    let mut h = 0.16 * (0.55 * dn + 0.3).sin() * (0.42 * de).cos() + 0.05 * (1.7 * dn + 0.9 * de).sin() + 0.03 * de;
+    let mut h = 0.16 * (0.55 * dn + 0.3).sin() * (0.42 * de).cos()
+        + 0.05 * (1.7 * dn + 0.9 * de).sin()
+        + 0.03 * de;
     for (cn, ce, r, depth) in [(2.6, -2.4, 1.3, 0.22), (-3.1, 2.9, 0.8, 0.14)] {
         let d = ((dn - cn).powi(2) + (de - ce).powi(2)).sqrt() / r;
         // Bowl with a raised rim.
@@ -17,7 +19,8 @@ fn height(dn: f64, de: f64) -> f64 {
     }
     for (k, (rn, re)) in ROCKS.iter().enumerate() {
         let s = 0.07 + 0.03 * (k % 3) as f64;
-        h += (0.06 + 0.04 * (k % 2) as f64) * (-((dn - rn).powi(2) + (de - re).powi(2)) / (2.0 * s * s)).exp();
+        h += (0.06 + 0.04 * (k % 2) as f64)
+            * (-((dn - rn).powi(2) + (de - re).powi(2)) / (2.0 * s * s)).exp();
     }
     h
 }
@@ -67,17 +70,39 @@ impl ReportInput {
             .map(|i| TraverseStation {
                 name: format!("{}", i + 1),
                 estimate: [truth[i][0] + err[i][0], truth[i][1] + err[i][1]],
-                covariance: Some(Cov2 { xx: cov[i][0], xy: cov[i][1], yy: cov[i][2] }),
+                covariance: Some(Cov2 {
+                    xx: cov[i][0],
+                    xy: cov[i][1],
+                    yy: cov[i][2],
+                }),
                 truth: Some(truth[i]),
                 telemetry: Some(tele[i]),
-                second: Some([truth[i][0] + second_err[i][0], truth[i][1] + second_err[i][1]]),
+                second: Some([
+                    truth[i][0] + second_err[i][0],
+                    truth[i][1] + second_err[i][1],
+                ]),
             })
             .collect();
 
         let methods = ["classical_tr", "ba_geometry", "proposed"];
-        let d = [[6.7, 4.2, 3.9], [6.9, 4.5, 4.4], [6.6, 3.5, 3.2], [7.1, 3.1, 3.4]];
-        let a = [[0.61, 0.27, 0.24], [0.58, 0.31, 0.29], [0.66, 0.22, 0.21], [0.71, 0.26, 0.2]];
-        let s0 = [[0.74, 0.55, 0.51], [0.79, 0.52, 0.5], [0.83, 0.7, 0.68], [0.9, 0.78, 0.77]];
+        let d = [
+            [6.7, 4.2, 3.9],
+            [6.9, 4.5, 4.4],
+            [6.6, 3.5, 3.2],
+            [7.1, 3.1, 3.4],
+        ];
+        let a = [
+            [0.61, 0.27, 0.24],
+            [0.58, 0.31, 0.29],
+            [0.66, 0.22, 0.21],
+            [0.71, 0.26, 0.2],
+        ];
+        let s0 = [
+            [0.74, 0.55, 0.51],
+            [0.79, 0.52, 0.5],
+            [0.83, 0.7, 0.68],
+            [0.9, 0.78, 0.77],
+        ];
         let rows = (0..4)
             .map(|i| PoseErrorRow {
                 station: format!("{}", i + 1),
@@ -94,8 +119,18 @@ impl ReportInput {
         let bands = ["1–2 m", "2–4 m", "4–6 m", "6–10 m"];
         let mut terrain = Vec::new();
         for (method, mae, rms, cons) in [
-            ("weighted mean", [3.4, 6.1, 11.9, 26.3], [4.6, 8.3, 16.2, 37.9], [1.18, 1.21, 1.25, 1.4]),
-            ("kriging", [3.1, 5.6, 10.8, 23.7], [4.1, 7.5, 14.6, 33.2], [0.97, 1.02, 1.05, 1.11]),
+            (
+                "weighted mean",
+                [3.4, 6.1, 11.9, 26.3],
+                [4.6, 8.3, 16.2, 37.9],
+                [1.18, 1.21, 1.25, 1.4],
+            ),
+            (
+                "kriging",
+                [3.1, 5.6, 10.8, 23.7],
+                [4.1, 7.5, 14.6, 33.2],
+                [0.97, 1.02, 1.05, 1.11],
+            ),
         ] {
             for (k, band) in bands.iter().enumerate() {
                 terrain.push(TerrainErrorRow {
@@ -130,16 +165,23 @@ impl ReportInput {
                 slope[r * n + c] = (gn * gn + ge * ge).sqrt().atan().to_degrees();
             }
         }
-        let near_rock = |dn: f64, de: f64| ROCKS.iter().any(|(rn, re)| (dn - rn).hypot(de - re) < 0.45);
+        let near_rock =
+            |dn: f64, de: f64| ROCKS.iter().any(|(rn, re)| (dn - rn).hypot(de - re) < 0.45);
         let feasible: Vec<bool> = (0..n * n)
             .map(|i| {
                 let (dn, de) = (half - (i / n) as f64 * cell, (i % n) as f64 * cell - half);
-                slope[i] < 7.5 && !near_rock(dn, de) && dn.hypot(de) > 0.8 && dn.abs() < 4.6 && de.abs() < 4.6
+                slope[i] < 7.5
+                    && !near_rock(dn, de)
+                    && dn.hypot(de) > 0.8
+                    && dn.abs() < 4.6
+                    && de.abs() < 4.6
             })
             .collect();
-        // Five sites: the flattest feasible cells at least 1.5 m apart.
+        // Five sites: feasible cells at least 1.5 m apart whose slope is nearest 4° (a tilt
+        // towards the sun helps the solar wings).
         let mut order: Vec<usize> = (0..n * n).filter(|i| feasible[*i]).collect();
-        order.sort_by(|i, j| slope[*i].total_cmp(&slope[*j]).then(i.cmp(j)));
+        let cost = |i: usize| (slope[i] - 4.0).abs();
+        order.sort_by(|i, j| cost(*i).total_cmp(&cost(*j)).then(i.cmp(j)));
         let mut picked: Vec<usize> = Vec::new();
         for i in order {
             let p = |k: usize| ((k / n) as f64, (k % n) as f64);
@@ -153,7 +195,9 @@ impl ReportInput {
                 }
             }
         }
-        let rover_yaw = (truth[3][1] - truth[2][1]).atan2(truth[3][0] - truth[2][0]).to_degrees();
+        let rover_yaw = (truth[3][1] - truth[2][1])
+            .atan2(truth[3][0] - truth[2][0])
+            .to_degrees();
         let mut sites = Vec::new();
         let mut site_rows = Vec::new();
         let mut att_rows = Vec::new();
@@ -164,7 +208,11 @@ impl ReportInput {
             let yaw = (rover_yaw + 35.0 * k as f64 - 40.0).rem_euclid(360.0);
             let (pitch, roll) = attitude(gradient(dn, de), yaw);
             let wobble = [0.21, -0.34, 0.12, 0.28, -0.17];
-            sites.push(SiteMarker { rank: k as u32 + 1, position: pos, yaw_deg: Some(yaw) });
+            sites.push(SiteMarker {
+                rank: k as u32 + 1,
+                position: pos,
+                yaw_deg: Some(yaw),
+            });
             let dist = dn.hypot(de);
             site_rows.push(vec![
                 TableValue::Number((k + 1) as f64),
@@ -184,14 +232,24 @@ impl ReportInput {
                 true_roll_deg: Some(roll + 0.6 * wobble[(k + 2) % 5]),
             });
             if k < 3 {
-                let mid = [centre[0] + 0.5 * dn + 0.18 * de, centre[1] + 0.5 * de - 0.18 * dn];
-                paths.push(MapPath { label: "planned path".into(), points: vec![centre, mid, pos] });
+                let mid = [
+                    centre[0] + 0.5 * dn + 0.18 * de,
+                    centre[1] + 0.5 * de - 0.18 * dn,
+                ];
+                paths.push(MapPath {
+                    label: "planned path".into(),
+                    points: vec![centre, mid, pos],
+                });
             }
         }
         let att_rms = crate::attitude::rms(att_rows.iter().flat_map(|r| {
             [
-                r.predicted_pitch_deg.zip(r.true_pitch_deg).map(|(p, t)| p - t),
-                r.predicted_roll_deg.zip(r.true_roll_deg).map(|(p, t)| p - t),
+                r.predicted_pitch_deg
+                    .zip(r.true_pitch_deg)
+                    .map(|(p, t)| p - t),
+                r.predicted_roll_deg
+                    .zip(r.true_roll_deg)
+                    .map(|(p, t)| p - t),
             ]
         }));
 

@@ -46,7 +46,7 @@ pub const PATH_COLORS: [RGBColor; 4] = [
     RGBColor(163, 230, 53),
 ];
 /// Feasible cells on the DEM (RGBA, alpha of the overlay).
-pub const FEASIBLE_RGBA: [u8; 4] = [22, 163, 74, 105];
+pub const FEASIBLE_RGBA: [u8; 4] = [22, 163, 74, 80];
 
 /// Converts any plotters error into a report error.
 pub fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
@@ -69,7 +69,10 @@ pub fn plot_area(width: u32, height: u32) -> (u32, u32) {
 
 /// The chart size whose plotting area is `pw × ph`.
 pub fn chart_size(pw: u32, ph: u32) -> (u32, u32) {
-    (pw + 2 * MARGIN + Y_LABEL_AREA, ph + 2 * MARGIN + X_LABEL_AREA)
+    (
+        pw + 2 * MARGIN + Y_LABEL_AREA,
+        ph + 2 * MARGIN + X_LABEL_AREA,
+    )
 }
 
 /// Bounds `(min, max)` of the horizontal and vertical axis.
@@ -90,7 +93,10 @@ impl Bounds {
                 continue;
             }
             b = Some(match b {
-                None => Bounds { h: (h, h), v: (v, v) },
+                None => Bounds {
+                    h: (h, h),
+                    v: (v, v),
+                },
                 Some(b) => Bounds {
                     h: (b.h.0.min(h), b.h.1.max(h)),
                     v: (b.v.0.min(v), b.v.1.max(v)),
@@ -129,21 +135,25 @@ impl Bounds {
     }
 }
 
-/// Tick label text: no more decimals than the tick spacing needs.
+/// Tick label text: the fewest decimals (at most 2) that show `v` to 1e-6 of the axis span.
 pub fn tick_label(v: f64, span: f64) -> String {
-    let d = if span >= 20.0 {
-        0
-    } else if span >= 2.0 {
-        1
-    } else {
-        2
-    };
-    crate::text::num(Some(v), d)
+    let tol = 1e-6 * span.abs().max(1e-9);
+    let d = (0..=2)
+        .find(|d| {
+            let p = 10f64.powi(*d);
+            ((v * p).round() / p - v).abs() <= tol
+        })
+        .unwrap_or(2);
+    crate::text::num(Some(v), d as usize)
 }
 
 /// The axis style shared by all charts: light grid, grey tick labels, titled axes.
 pub fn style_mesh<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     x_desc: &str,
     y_desc: &str,
     b: Bounds,
@@ -217,8 +227,20 @@ mod tests {
     }
 
     #[test]
+    fn tick_labels_drop_needless_decimals() {
+        assert_eq!(tick_label(5.0, 20.0), "5");
+        assert_eq!(tick_label(2.5, 20.0), "2.5");
+        assert_eq!(tick_label(-0.25, 1.0), "-0.25");
+        assert_eq!(tick_label(-0.0, 1.0), "0");
+    }
+
+    #[test]
     fn equal_aspect_gives_equal_metres_per_pixel() {
-        let b = Bounds { h: (0.0, 10.0), v: (0.0, 2.0) }.equal_aspect(400, 300);
+        let b = Bounds {
+            h: (0.0, 10.0),
+            v: (0.0, 2.0),
+        }
+        .equal_aspect(400, 300);
         let mh = (b.h.1 - b.h.0) / 400.0;
         let mv = (b.v.1 - b.v.0) / 300.0;
         assert!((mh - mv).abs() < 1e-12);

@@ -23,8 +23,11 @@ pub struct Legend {
 impl Legend {
     /// A line swatch (dashed or solid).
     pub fn line(&mut self, label: &str, color: RGBColor, dashed: bool) {
-        self.entries
-            .push((label.to_string(), css(color), if dashed { "dashed" } else { "line" }));
+        self.entries.push((
+            label.to_string(),
+            css(color),
+            if dashed { "dashed" } else { "line" },
+        ));
     }
 
     /// A marker swatch: "dot", "ring", "cross", "ellipse", "area", "arrow", "triangle".
@@ -34,17 +37,35 @@ impl Legend {
 
     fn swatch(color: &str, kind: &str) -> String {
         let body = match kind {
-            "dashed" => format!("<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2.5\" stroke-dasharray=\"5 3\"/>"),
-            "line" => format!("<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2.5\"/>"),
-            "dot" => format!("<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2\"/><circle cx=\"11\" cy=\"7\" r=\"4\" fill=\"{color}\"/>"),
-            "ring" => format!("<circle cx=\"11\" cy=\"7\" r=\"5\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>"),
-            "cross" => format!("<path d=\"M7 3L15 11M15 3L7 11\" stroke=\"{color}\" stroke-width=\"2\"/>"),
-            "ellipse" => format!("<ellipse cx=\"11\" cy=\"7\" rx=\"9\" ry=\"5\" fill=\"{color}\" fill-opacity=\"0.15\" stroke=\"{color}\"/>"),
-            "area" => format!("<rect x=\"2\" y=\"2\" width=\"18\" height=\"10\" rx=\"2\" fill=\"{color}\" fill-opacity=\"0.45\"/>"),
-            "arrow" => format!("<circle cx=\"6\" cy=\"7\" r=\"4.5\" fill=\"{color}\" stroke=\"#fff\"/><path d=\"M10 7H20M16 4L20 7L16 10\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>"),
+            "dashed" => format!(
+                "<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2.5\" stroke-dasharray=\"5 3\"/>"
+            ),
+            "line" => format!(
+                "<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2.5\"/>"
+            ),
+            "dot" => format!(
+                "<line x1=\"1\" y1=\"7\" x2=\"21\" y2=\"7\" stroke=\"{color}\" stroke-width=\"2\"/><circle cx=\"11\" cy=\"7\" r=\"4\" fill=\"{color}\"/>"
+            ),
+            "ring" => format!(
+                "<circle cx=\"11\" cy=\"7\" r=\"5\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>"
+            ),
+            "cross" => {
+                format!("<path d=\"M7 3L15 11M15 3L7 11\" stroke=\"{color}\" stroke-width=\"2\"/>")
+            }
+            "ellipse" => format!(
+                "<ellipse cx=\"11\" cy=\"7\" rx=\"9\" ry=\"5\" fill=\"{color}\" fill-opacity=\"0.15\" stroke=\"{color}\"/>"
+            ),
+            "area" => format!(
+                "<rect x=\"2\" y=\"2\" width=\"18\" height=\"10\" rx=\"2\" fill=\"{color}\" fill-opacity=\"0.45\"/>"
+            ),
+            "arrow" => format!(
+                "<circle cx=\"6\" cy=\"7\" r=\"4.5\" fill=\"{color}\" stroke=\"#fff\"/><path d=\"M10 7H20M16 4L20 7L16 10\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>"
+            ),
             _ => format!("<path d=\"M11 1L18 13H4Z\" fill=\"{color}\" stroke=\"#fff\"/>"),
         };
-        format!("<svg class=\"sw\" width=\"22\" height=\"14\" viewBox=\"0 0 22 14\" xmlns=\"http://www.w3.org/2000/svg\" aria-hidden=\"true\">{body}</svg>")
+        format!(
+            "<svg class=\"sw\" width=\"22\" height=\"14\" viewBox=\"0 0 22 14\" xmlns=\"http://www.w3.org/2000/svg\" aria-hidden=\"true\">{body}</svg>"
+        )
     }
 
     /// The legend as HTML.
@@ -54,7 +75,11 @@ impl Legend {
         }
         let mut h = String::from("<div class=\"legend\">");
         for (label, color, kind) in &self.entries {
-            h.push_str(&format!("<span>{}{}</span>", Self::swatch(color, kind), esc(label)));
+            h.push_str(&format!(
+                "<span>{}{}</span>",
+                Self::swatch(color, kind),
+                esc(label)
+            ));
         }
         h.push_str("</div>");
         h
@@ -113,14 +138,21 @@ fn card(k: &KeyNumber) -> String {
 
 /// The whole document around the rendered sections (`(id, title, html)` in page order).
 pub fn page(input: &ReportInput, sections: &[(&str, &str, String)]) -> String {
-    let mut h = String::with_capacity(64 * 1024 + sections.iter().map(|s| s.2.len()).sum::<usize>());
+    let mut h =
+        String::with_capacity(64 * 1024 + sections.iter().map(|s| s.2.len()).sum::<usize>());
     h.push_str("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\"/>\n");
     h.push_str("<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src data:; style-src 'unsafe-inline'\"/>\n");
     h.push_str("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"/>\n");
     if let Some(g) = &input.generator {
-        h.push_str(&format!("<meta name=\"generator\" content=\"{}\"/>\n", esc(g)));
+        h.push_str(&format!(
+            "<meta name=\"generator\" content=\"{}\"/>\n",
+            esc(g)
+        ));
     }
-    h.push_str(&format!("<title>{}</title>\n<style>\n{CSS}</style>\n</head>\n<body>\n", esc(&input.title)));
+    h.push_str(&format!(
+        "<title>{}</title>\n<style>\n{CSS}</style>\n</head>\n<body>\n",
+        esc(&input.title)
+    ));
 
     let has_cards = !input.key_numbers.is_empty();
     h.push_str(&format!(

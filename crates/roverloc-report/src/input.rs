@@ -138,7 +138,7 @@ pub struct TraverseMap {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub telemetry_label: Option<String>,
     /// Scale factor applied to the drawn 2σ ellipses. `None`: 1 unless the largest ellipse
-    /// would be under 1 % of the map, then a 1/2/5 × 10ⁿ factor that makes it about 4 %;
+    /// would be under 1 % of the map, then a 1/2/5 × 10ⁿ factor that makes it about 6 %;
     /// the legend always states the factor.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ellipse_exaggeration: Option<f64>,

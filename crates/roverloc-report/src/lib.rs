@@ -45,9 +45,9 @@ pub mod text;
 mod traverse;
 
 pub use input::{
-    AttitudeComparison, AttitudeRow, Column, ConfigEntry, Cov2, DataTable, DemMap, KeyNumber, MapPath, MapPose,
-    PoseErrorCell, PoseErrorRow, PoseErrorTable, Raster, ReportInput, SiteMarker, StageTiming, TableValue,
-    TerrainErrorRow, TerrainErrorTable, TraverseMap, TraverseStation,
+    AttitudeComparison, AttitudeRow, Column, ConfigEntry, Cov2, DataTable, DemMap, KeyNumber,
+    MapPath, MapPose, PoseErrorCell, PoseErrorRow, PoseErrorTable, Raster, ReportInput, SiteMarker,
+    StageTiming, TableValue, TerrainErrorRow, TerrainErrorTable, TraverseMap, TraverseStation,
 };
 
 /// Errors of [`render_html`].
@@ -139,7 +139,12 @@ pub fn render_html(input: &ReportInput) -> Result<String, ReportError> {
         );
     }
     if !input.timings.is_empty() {
-        push("timings", "Timings", "Wall time per pipeline stage.", tables::timings(&input.timings));
+        push(
+            "timings",
+            "Timings",
+            "Wall time per pipeline stage.",
+            tables::timings(&input.timings),
+        );
     }
     if !input.config.is_empty() {
         push("config", "Configuration", "", tables::config(&input.config));

@@ -11,13 +11,22 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use crate::ReportError;
 
 /// Encodes 8-bit pixels (`channels` 1 = grey, 3 = RGB, 4 = RGBA) as PNG.
-pub fn encode_png(pixels: &[u8], cols: usize, rows: usize, channels: u8) -> Result<Vec<u8>, ReportError> {
+pub fn encode_png(
+    pixels: &[u8],
+    cols: usize,
+    rows: usize,
+    channels: u8,
+) -> Result<Vec<u8>, ReportError> {
     let color = match channels {
         1 => ExtendedColorType::L8,
         2 => ExtendedColorType::La8,
         3 => ExtendedColorType::Rgb8,
         4 => ExtendedColorType::Rgba8,
-        _ => return Err(ReportError::BadRaster(format!("{channels} channels (1, 3 or 4 needed)"))),
+        _ => {
+            return Err(ReportError::BadRaster(format!(
+                "{channels} channels (1, 3 or 4 needed)"
+            )));
+        }
     };
     let mut out = Vec::new();
     PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive)
@@ -33,7 +42,13 @@ pub fn reduction_factor(rows: usize, cols: usize, max_side: usize) -> usize {
 
 /// Box-filters an interleaved 8-bit raster by an integer `factor` (partial blocks at the
 /// right and bottom edges average what they hold). Returns `(pixels, rows, cols)`.
-pub fn reduce(pixels: &[u8], rows: usize, cols: usize, channels: usize, factor: usize) -> (Vec<u8>, usize, usize) {
+pub fn reduce(
+    pixels: &[u8],
+    rows: usize,
+    cols: usize,
+    channels: usize,
+    factor: usize,
+) -> (Vec<u8>, usize, usize) {
     if factor <= 1 {
         return (pixels.to_vec(), rows, cols);
     }
@@ -61,7 +76,11 @@ pub fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
         let v = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
         for i in 0..4 {
             if i <= chunk.len() {

@@ -8,7 +8,9 @@
 
 use crate::ReportError;
 use crate::html::table_wrap;
-use crate::input::{ConfigEntry, DataTable, PoseErrorTable, StageTiming, TableValue, TerrainErrorTable};
+use crate::input::{
+    ConfigEntry, DataTable, PoseErrorTable, StageTiming, TableValue, TerrainErrorTable,
+};
 use crate::text::{esc, finite_mean, num};
 
 /// Table I (seed 002's form).
@@ -26,7 +28,10 @@ pub fn pose_errors(t: &PoseErrorTable) -> Result<String, ReportError> {
     }
     let mut h = String::from("<thead><tr class=\"group\"><th></th>");
     for name in &t.methods {
-        h.push_str(&format!("<th colspan=\"3\" class=\"sep\">{}</th>", esc(name)));
+        h.push_str(&format!(
+            "<th colspan=\"3\" class=\"sep\">{}</th>",
+            esc(name)
+        ));
     }
     h.push_str("</tr><tr><th>Station</th>");
     for _ in &t.methods {
@@ -42,27 +47,38 @@ pub fn pose_errors(t: &PoseErrorTable) -> Result<String, ReportError> {
                 b = Some((i, v));
             }
         }
-        b.filter(|_| cells.iter().filter(|v| v.is_some_and(f64::is_finite)).count() > 1)
-            .map(|(i, _)| i)
+        b.filter(|_| {
+            cells
+                .iter()
+                .filter(|v| v.is_some_and(f64::is_finite))
+                .count()
+                > 1
+        })
+        .map(|(i, _)| i)
     };
-    let row = |label: &str, cells: &[(Option<f64>, Option<f64>, Option<f64>)], class: &str| -> String {
-        let d: Vec<Option<f64>> = cells.iter().map(|c| c.0).collect();
-        let b = best(&d);
-        let mut s = format!("<tr{class}><td>{}</td>", esc(label));
-        for (i, c) in cells.iter().enumerate() {
-            let mark = if b == Some(i) { " best" } else { "" };
-            s.push_str(&format!(
+    let row =
+        |label: &str, cells: &[(Option<f64>, Option<f64>, Option<f64>)], class: &str| -> String {
+            let d: Vec<Option<f64>> = cells.iter().map(|c| c.0).collect();
+            let b = best(&d);
+            let mut s = format!("<tr{class}><td>{}</td>", esc(label));
+            for (i, c) in cells.iter().enumerate() {
+                let mark = if b == Some(i) { " best" } else { "" };
+                s.push_str(&format!(
                 "<td class=\"n sep{mark}\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td>",
                 num(c.0, 2),
                 num(c.1, 3),
                 num(c.2, 2)
             ));
-        }
-        s.push_str("</tr>");
-        s
-    };
+            }
+            s.push_str("</tr>");
+            s
+        };
     for r in &t.rows {
-        let cells: Vec<_> = r.cells.iter().map(|c| (c.position_mm, c.angle_deg, c.sigma0)).collect();
+        let cells: Vec<_> = r
+            .cells
+            .iter()
+            .map(|c| (c.position_mm, c.angle_deg, c.sigma0))
+            .collect();
         h.push_str(&row(&r.station, &cells, ""));
     }
     if !t.rows.is_empty() {
@@ -89,11 +105,17 @@ pub fn terrain_errors(t: &TerrainErrorTable) -> String {
     let mut i = 0;
     while i < t.rows.len() {
         let method = &t.rows[i].method;
-        let n = t.rows[i..].iter().take_while(|r| &r.method == method).count();
+        let n = t.rows[i..]
+            .iter()
+            .take_while(|r| &r.method == method)
+            .count();
         for (k, r) in t.rows[i..i + n].iter().enumerate() {
             h.push_str("<tr>");
             if k == 0 {
-                h.push_str(&format!("<td rowspan=\"{n}\"><strong>{}</strong></td>", esc(method)));
+                h.push_str(&format!(
+                    "<td rowspan=\"{n}\"><strong>{}</strong></td>",
+                    esc(method)
+                ));
             }
             h.push_str(&format!(
                 "<td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
@@ -127,7 +149,11 @@ pub fn data_table(t: &DataTable, name: &'static str) -> Result<String, ReportErr
         .collect();
     let mut h = String::from("<thead><tr>");
     for (c, n) in t.columns.iter().zip(&numeric) {
-        let unit = c.unit.as_ref().map(|u| format!(" ({})", esc(u))).unwrap_or_default();
+        let unit = c
+            .unit
+            .as_ref()
+            .map(|u| format!(" ({})", esc(u)))
+            .unwrap_or_default();
         h.push_str(&format!(
             "<th{}>{}{unit}</th>",
             if *n { " class=\"n\"" } else { "" },
@@ -158,7 +184,9 @@ pub fn timings(stages: &[StageTiming]) -> String {
         .iter()
         .filter_map(|s| s.seconds.filter(|v| v.is_finite() && *v > 0.0))
         .fold(0.0, f64::max);
-    let mut h = String::from("<thead><tr><th>Stage</th><th class=\"n\">Wall time (s)</th><th></th></tr></thead><tbody>");
+    let mut h = String::from(
+        "<thead><tr><th>Stage</th><th class=\"n\">Wall time (s)</th><th></th></tr></thead><tbody>",
+    );
     for s in stages {
         let pct = match s.seconds {
             Some(v) if v.is_finite() && v > 0.0 && max > 0.0 => 100.0 * v / max,

@@ -95,7 +95,10 @@ mod tests {
 
     #[test]
     fn mean_skips_missing_and_non_finite() {
-        assert_eq!(finite_mean([Some(1.0), None, Some(f64::NAN), Some(3.0)]), Some(2.0));
+        assert_eq!(
+            finite_mean([Some(1.0), None, Some(f64::NAN), Some(3.0)]),
+            Some(2.0)
+        );
         assert_eq!(finite_mean([None, Some(f64::INFINITY)]), None);
     }
 }

@@ -16,14 +16,16 @@
 
 use plotters::prelude::*;
 
-use crate::figure::{self, Bounds, BLUE, INK, ORANGE, PURPLE, plot_err};
+use crate::ReportError;
+use crate::figure::{self, BLUE, Bounds, INK, ORANGE, PURPLE, plot_err};
 use crate::html::{Legend, figure_block, table_wrap};
 use crate::input::{Cov2, TraverseMap};
 use crate::text::{esc, num};
-use crate::ReportError;
 
-/// Plot width of the map, px.
-const PLOT_W: u32 = 680;
+/// Largest plot width of the map, px.
+const PLOT_W: f64 = 700.0;
+/// Largest plot height of the map, px.
+const PLOT_H: f64 = 500.0;
 
 /// Semi-axes `(a, b)` (m, 1σ) and the major-axis angle θ (rad from north towards east) of a
 /// horizontal covariance; `None` for a non-finite or indefinite one.
@@ -43,7 +45,12 @@ pub fn ellipse_axes(c: &Cov2) -> Option<(f64, f64, f64)> {
 }
 
 /// Points `(east, north)` of the `k`-σ ellipse around `centre` (`[x north, y east]`).
-pub fn ellipse_points(centre: [f64; 2], axes: (f64, f64, f64), k: f64, n: usize) -> Vec<(f64, f64)> {
+pub fn ellipse_points(
+    centre: [f64; 2],
+    axes: (f64, f64, f64),
+    k: f64,
+    n: usize,
+) -> Vec<(f64, f64)> {
     let (a, b, th) = axes;
     let (s, c) = th.sin_cos();
     (0..=n)
@@ -58,7 +65,7 @@ pub fn ellipse_points(centre: [f64; 2], axes: (f64, f64, f64), k: f64, n: usize)
 }
 
 /// The exaggeration of the 2σ ellipses: the given one, else 1 or a 1/2/5 × 10ⁿ factor that
-/// makes the largest ellipse about 4 % of `extent`.
+/// makes the largest ellipse about 6 % of `extent`.
 pub fn exaggeration(given: Option<f64>, largest_2sigma: f64, extent: f64) -> f64 {
     if let Some(f) = given.filter(|f| f.is_finite() && *f > 0.0) {
         return f;
@@ -66,7 +73,7 @@ pub fn exaggeration(given: Option<f64>, largest_2sigma: f64, extent: f64) -> f64
     if !(largest_2sigma > 0.0 && largest_2sigma.is_finite()) || largest_2sigma >= 0.01 * extent {
         return 1.0;
     }
-    let target = 0.04 * extent / largest_2sigma;
+    let target = 0.06 * extent / largest_2sigma;
     let p = 10f64.powf(target.log10().floor());
     [5.0, 2.0, 1.0]
         .into_iter()
@@ -93,7 +100,10 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
             .flatten()
             .map(en)
     });
-    let raw = Bounds::of(all).unwrap_or(Bounds { h: (-1.0, 1.0), v: (-1.0, 1.0) });
+    let raw = Bounds::of(all).unwrap_or(Bounds {
+        h: (-1.0, 1.0),
+        v: (-1.0, 1.0),
+    });
     let axes: Vec<Option<(f64, f64, f64)>> = st
         .iter()
         .map(|s| s.covariance.as_ref().and_then(ellipse_axes))
@@ -110,12 +120,19 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
     )
     .unwrap_or(raw);
     let padded = with_ellipses.padded(0.08, 0.5);
-    let ph = ((f64::from(PLOT_W) * (padded.v.1 - padded.v.0) / (padded.h.1 - padded.h.0)).round() as u32)
-        .clamp(300, 560);
-    let b = padded.equal_aspect(PLOT_W, ph);
-    let (w, h) = figure::chart_size(PLOT_W, ph);
+    let (sh, sv) = (padded.h.1 - padded.h.0, padded.v.1 - padded.v.0);
+    let s = (PLOT_W / sh).min(PLOT_H / sv);
+    let (pw, ph) = (
+        (sh * s).round().max(420.0) as u32,
+        (sv * s).round().max(280.0) as u32,
+    );
+    let b = padded.equal_aspect(pw, ph);
+    let (w, h) = figure::chart_size(pw, ph);
 
-    let est_label = t.estimate_label.clone().unwrap_or_else(|| "estimate".into());
+    let est_label = t
+        .estimate_label
+        .clone()
+        .unwrap_or_else(|| "estimate".into());
     let mut legend = Legend::default();
     let mut svg = String::new();
     {
@@ -129,38 +146,71 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
             .map_err(plot_err)?;
         figure::style_mesh(&mut chart, "East y (m)", "North x (m)", b, true)?;
 
-        let tele: Vec<(f64, f64)> = st.iter().filter_map(|s| s.telemetry).filter(|p| finite(*p)).map(en).collect();
+        let tele: Vec<(f64, f64)> = st
+            .iter()
+            .filter_map(|s| s.telemetry)
+            .filter(|p| finite(*p))
+            .map(en)
+            .collect();
         if !tele.is_empty() {
             let style = ORANGE.stroke_width(2);
             chart
                 .draw_series(DashedLineSeries::new(tele.clone(), 6, 4, style))
                 .map_err(plot_err)?;
             chart
-                .draw_series(tele.iter().map(|p| EmptyElement::at(*p) + Rectangle::new([(-3, -3), (3, 3)], ORANGE.filled())))
+                .draw_series(tele.iter().map(|p| {
+                    EmptyElement::at(*p) + Rectangle::new([(-3, -3), (3, 3)], ORANGE.filled())
+                }))
                 .map_err(plot_err)?;
             legend.line(
-                t.telemetry_label.as_deref().unwrap_or("telemetry (dead reckoning)"),
+                t.telemetry_label
+                    .as_deref()
+                    .unwrap_or("telemetry (dead reckoning)"),
                 ORANGE,
                 true,
             );
         }
-        let truth: Vec<(f64, f64)> = st.iter().filter_map(|s| s.truth).filter(|p| finite(*p)).map(en).collect();
+        let truth: Vec<(f64, f64)> = st
+            .iter()
+            .filter_map(|s| s.truth)
+            .filter(|p| finite(*p))
+            .map(en)
+            .collect();
         if !truth.is_empty() {
             chart
-                .draw_series(LineSeries::new(truth.clone(), INK.mix(0.55).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    truth.clone(),
+                    INK.mix(0.55).stroke_width(1),
+                ))
                 .map_err(plot_err)?;
             chart
-                .draw_series(truth.iter().map(|p| Circle::new(*p, 6, INK.stroke_width(2))))
+                .draw_series(
+                    truth
+                        .iter()
+                        .map(|p| Circle::new(*p, 6, INK.stroke_width(2))),
+                )
                 .map_err(plot_err)?;
             legend.marker("truth", INK, "ring");
         }
-        let second: Vec<(f64, f64)> = st.iter().filter_map(|s| s.second).filter(|p| finite(*p)).map(en).collect();
+        let second: Vec<(f64, f64)> = st
+            .iter()
+            .filter_map(|s| s.second)
+            .filter(|p| finite(*p))
+            .map(en)
+            .collect();
         if !second.is_empty() {
             chart
-                .draw_series(LineSeries::new(second.clone(), PURPLE.mix(0.7).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    second.clone(),
+                    PURPLE.mix(0.7).stroke_width(1),
+                ))
                 .map_err(plot_err)?;
             chart
-                .draw_series(second.iter().map(|p| Cross::new(*p, 5, PURPLE.stroke_width(2))))
+                .draw_series(
+                    second
+                        .iter()
+                        .map(|p| Cross::new(*p, 5, PURPLE.stroke_width(2))),
+                )
                 .map_err(plot_err)?;
             legend.marker(
                 t.second_label.as_deref().unwrap_or("second estimate"),
@@ -173,15 +223,26 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
             if let (Some(a), true) = (a, finite(s.estimate)) {
                 let pts = ellipse_points(s.estimate, *a, 2.0 * factor, 72);
                 chart
-                    .draw_series(std::iter::once(Polygon::new(pts.clone(), BLUE.mix(0.14).filled())))
+                    .draw_series(std::iter::once(Polygon::new(
+                        pts.clone(),
+                        BLUE.mix(0.14).filled(),
+                    )))
                     .map_err(plot_err)?;
                 chart
-                    .draw_series(std::iter::once(PathElement::new(pts, BLUE.mix(0.8).stroke_width(1))))
+                    .draw_series(std::iter::once(PathElement::new(
+                        pts,
+                        BLUE.mix(0.8).stroke_width(1),
+                    )))
                     .map_err(plot_err)?;
                 any_ellipse = true;
             }
         }
-        let est: Vec<(f64, f64)> = st.iter().map(|s| s.estimate).filter(|p| finite(*p)).map(en).collect();
+        let est: Vec<(f64, f64)> = st
+            .iter()
+            .map(|s| s.estimate)
+            .filter(|p| finite(*p))
+            .map(en)
+            .collect();
         chart
             .draw_series(LineSeries::new(est.clone(), BLUE.stroke_width(2)))
             .map_err(plot_err)?;
@@ -197,13 +258,14 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
             };
             legend.marker(&label, BLUE, "ellipse");
         }
-        let font = (figure::FONT, 16).into_font().style(FontStyle::Bold).color(&INK);
+        let font = (figure::FONT, 16)
+            .into_font()
+            .style(FontStyle::Bold)
+            .color(&INK);
         chart
-            .draw_series(
-                st.iter()
-                    .filter(|s| finite(s.estimate))
-                    .map(|s| EmptyElement::at(en(s.estimate)) + Text::new(s.name.clone(), (8, -20), font.clone())),
-            )
+            .draw_series(st.iter().filter(|s| finite(s.estimate)).map(|s| {
+                EmptyElement::at(en(s.estimate)) + Text::new(s.name.clone(), (8, -20), font.clone())
+            }))
             .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
     }
@@ -231,7 +293,9 @@ fn station_table(t: &TraverseMap) -> String {
     let has_truth = st.iter().any(|s| s.truth.is_some());
     let has_tele = st.iter().any(|s| s.telemetry.is_some());
     let has_second = st.iter().any(|s| s.second.is_some());
-    let mut h = String::from("<thead><tr><th>Station</th><th class=\"n\">North x (m)</th><th class=\"n\">East y (m)</th>");
+    let mut h = String::from(
+        "<thead><tr><th>Station</th><th class=\"n\">North x (m)</th><th class=\"n\">East y (m)</th>",
+    );
     if has_cov {
         h.push_str("<th class=\"n\">2σ major (mm)</th><th class=\"n\">2σ minor (mm)</th>");
     }
@@ -266,7 +330,10 @@ fn station_table(t: &TraverseMap) -> String {
             ));
         }
         if has_truth {
-            h.push_str(&format!("<td class=\"n\">{}</td>", num(s.truth.and_then(|t| dist_mm(s.estimate, t)), 1)));
+            h.push_str(&format!(
+                "<td class=\"n\">{}</td>",
+                num(s.truth.and_then(|t| dist_mm(s.estimate, t)), 1)
+            ));
             if has_tele {
                 let v = s.truth.zip(s.telemetry).and_then(|(t, m)| dist_mm(m, t));
                 h.push_str(&format!("<td class=\"n\">{}</td>", num(v, 1)));
@@ -276,7 +343,10 @@ fn station_table(t: &TraverseMap) -> String {
                 h.push_str(&format!("<td class=\"n\">{}</td>", num(v, 1)));
             }
         } else if has_tele {
-            h.push_str(&format!("<td class=\"n\">{}</td>", num(s.telemetry.and_then(|m| dist_mm(s.estimate, m)), 1)));
+            h.push_str(&format!(
+                "<td class=\"n\">{}</td>",
+                num(s.telemetry.and_then(|m| dist_mm(s.estimate, m)), 1)
+            ));
         }
         h.push_str("</tr>");
     }
@@ -290,18 +360,46 @@ mod tests {
 
     #[test]
     fn ellipse_of_a_diagonal_covariance() {
-        let (a, b, th) = ellipse_axes(&Cov2 { xx: 4.0, xy: 0.0, yy: 1.0 }).unwrap();
+        let (a, b, th) = ellipse_axes(&Cov2 {
+            xx: 4.0,
+            xy: 0.0,
+            yy: 1.0,
+        })
+        .unwrap();
         assert!((a - 2.0).abs() < 1e-12 && (b - 1.0).abs() < 1e-12 && th.abs() < 1e-12);
         // Major axis east: θ = 90°.
-        let (a, _, th) = ellipse_axes(&Cov2 { xx: 1.0, xy: 0.0, yy: 9.0 }).unwrap();
+        let (a, _, th) = ellipse_axes(&Cov2 {
+            xx: 1.0,
+            xy: 0.0,
+            yy: 9.0,
+        })
+        .unwrap();
         assert!((a - 3.0).abs() < 1e-12 && (th.abs() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert!(ellipse_axes(&Cov2 { xx: 1.0, xy: 2.0, yy: 1.0 }).is_none());
-        assert!(ellipse_axes(&Cov2 { xx: f64::NAN, xy: 0.0, yy: 1.0 }).is_none());
+        assert!(
+            ellipse_axes(&Cov2 {
+                xx: 1.0,
+                xy: 2.0,
+                yy: 1.0
+            })
+            .is_none()
+        );
+        assert!(
+            ellipse_axes(&Cov2 {
+                xx: f64::NAN,
+                xy: 0.0,
+                yy: 1.0
+            })
+            .is_none()
+        );
     }
 
     #[test]
     fn ellipse_points_lie_on_the_mahalanobis_contour() {
-        let c = Cov2 { xx: 0.04, xy: 0.015, yy: 0.01 };
+        let c = Cov2 {
+            xx: 0.04,
+            xy: 0.015,
+            yy: 0.01,
+        };
         let ax = ellipse_axes(&c).unwrap();
         let det = c.xx * c.yy - c.xy * c.xy;
         for (e, n) in ellipse_points([10.0, -3.0], ax, 2.0, 40) {
@@ -316,7 +414,7 @@ mod tests {
     fn exaggeration_is_one_unless_ellipses_are_tiny() {
         assert_eq!(exaggeration(None, 1.0, 50.0), 1.0);
         assert_eq!(exaggeration(Some(3.0), 0.001, 50.0), 3.0);
-        let f = exaggeration(None, 0.02, 40.0); // target 0.04·40/0.02 = 80 → 50
-        assert_eq!(f, 50.0);
+        let f = exaggeration(None, 0.02, 40.0); // target 0.06·40/0.02 = 120 → 100
+        assert_eq!(f, 100.0);
     }
 }
