@@ -275,8 +275,178 @@ pub fn section(t: &TraverseMap) -> Result<String, ReportError> {
         st.len()
     );
     let mut html = figure_block(&svg, &legend, &caption);
+    if let Some(panels) = detail_panels(t)? {
+        html.push_str(&panels);
+    }
     html.push_str(&station_table(t));
     Ok(html)
+}
+
+/// Panels per row of the station close-ups.
+const PANELS_PER_ROW: usize = 4;
+/// At most this many close-ups.
+const MAX_PANELS: usize = 12;
+/// Side of one close-up panel, px.
+const PANEL: u32 = 236;
+
+/// Close-ups of each station at true scale, in millimetres about the truth (or the estimate
+/// without truth), all at one scale: the estimate with its 2σ ellipse, the truth, the second
+/// estimate and, when it falls inside, the telemetry. `None` when no station has a truth or a
+/// covariance (nothing to zoom on).
+fn detail_panels(t: &TraverseMap) -> Result<Option<String>, ReportError> {
+    let st: Vec<_> = t
+        .stations
+        .iter()
+        .filter(|s| {
+            finite(s.estimate)
+                && (s.truth.is_some_and(finite)
+                    || s.covariance.as_ref().and_then(ellipse_axes).is_some())
+        })
+        .take(MAX_PANELS)
+        .collect();
+    if st.is_empty() {
+        return Ok(None);
+    }
+    let centre =
+        |s: &crate::input::TraverseStation| s.truth.filter(|p| finite(*p)).unwrap_or(s.estimate);
+    // One half-width (m) for all panels: the farthest estimate, second estimate or 2σ extent.
+    let mut half: f64 = 0.005;
+    for s in &st {
+        let c = centre(s);
+        let d = |p: [f64; 2]| (p[0] - c[0]).hypot(p[1] - c[1]);
+        let mut r = d(s.estimate);
+        if let Some(a) = s.covariance.as_ref().and_then(ellipse_axes) {
+            r = r.max(d(s.estimate) + 2.0 * a.0);
+        }
+        if let Some(p) = s.second.filter(|p| finite(*p)) {
+            r = r.max(d(p));
+        }
+        half = half.max(r);
+    }
+    let half_mm = nice_ceil(1.15 * half * 1000.0);
+    let cols = st.len().min(PANELS_PER_ROW);
+    let rows = st.len().div_ceil(PANELS_PER_ROW);
+    let (pw, ph) = (PANEL, PANEL - 10);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (pw * cols as u32, ph * rows as u32))
+            .into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let areas = root.split_evenly((rows, cols));
+        for (s, area) in st.iter().zip(areas.iter()) {
+            let c = centre(s);
+            let mm = |p: [f64; 2]| ((p[1] - c[1]) * 1000.0, (p[0] - c[0]) * 1000.0);
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(-half_mm..half_mm, -half_mm..half_mm)
+                .map_err(plot_err)?;
+            let span = 2.0 * half_mm;
+            let fmt = move |v: &f64| figure::tick_label(*v, span);
+            chart
+                .configure_mesh()
+                .x_labels(5)
+                .y_labels(5)
+                .x_label_formatter(&fmt)
+                .y_label_formatter(&fmt)
+                .label_style((figure::FONT, 13).into_font().color(&figure::AXIS_TEXT))
+                .axis_style(RGBColor(156, 163, 175))
+                .bold_line_style(figure::GRID)
+                .light_line_style(figure::GRID_FINE)
+                .draw()
+                .map_err(plot_err)?;
+            if let Some(a) = s.covariance.as_ref().and_then(ellipse_axes) {
+                let pts: Vec<(f64, f64)> = ellipse_points(s.estimate, a, 2.0, 72)
+                    .into_iter()
+                    .map(|(e, n)| ((e - c[1]) * 1000.0, (n - c[0]) * 1000.0))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        pts.clone(),
+                        BLUE.mix(0.14).filled(),
+                    )))
+                    .map_err(plot_err)?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        pts,
+                        BLUE.mix(0.8).stroke_width(1),
+                    )))
+                    .map_err(plot_err)?;
+            }
+            let inside = |p: (f64, f64)| p.0.abs() <= half_mm && p.1.abs() <= half_mm;
+            if let Some(p) = s
+                .telemetry
+                .filter(|p| finite(*p))
+                .map(mm)
+                .filter(|p| inside(*p))
+            {
+                chart
+                    .draw_series(std::iter::once(
+                        EmptyElement::at(p) + Rectangle::new([(-3, -3), (3, 3)], ORANGE.filled()),
+                    ))
+                    .map_err(plot_err)?;
+            }
+            if let Some(p) = s.truth.filter(|p| finite(*p)).map(mm) {
+                chart
+                    .draw_series(std::iter::once(Circle::new(p, 6, INK.stroke_width(2))))
+                    .map_err(plot_err)?;
+            }
+            if let Some(p) = s
+                .second
+                .filter(|p| finite(*p))
+                .map(mm)
+                .filter(|p| inside(*p))
+            {
+                chart
+                    .draw_series(std::iter::once(Cross::new(p, 5, PURPLE.stroke_width(2))))
+                    .map_err(plot_err)?;
+            }
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    mm(s.estimate),
+                    4,
+                    BLUE.filled(),
+                )))
+                .map_err(plot_err)?;
+            let font = (figure::FONT, 16)
+                .into_font()
+                .style(FontStyle::Bold)
+                .color(&INK);
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("station {}", s.name),
+                    (-0.93 * half_mm, 0.93 * half_mm),
+                    font,
+                )))
+                .map_err(plot_err)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    let svg = figure::label_svg(&svg, "Station close-ups at true scale, millimetres");
+    let about = if st.iter().any(|s| s.truth.is_some()) {
+        "the truth"
+    } else {
+        "the estimate"
+    };
+    let mut caption = format!(
+        "Close-up of each station at true scale: east and north offsets in mm about {about}, ±{} mm in every panel.",
+        num(Some(half_mm), 0)
+    );
+    if t.stations.len() > st.len() {
+        caption.push_str(&format!(" First {} stations shown.", st.len()));
+    }
+    Ok(Some(figure_block(&svg, &Legend::default(), &caption)))
+}
+
+/// The smallest 1/2/2.5/5 × 10ⁿ value ≥ `v` (v > 0).
+fn nice_ceil(v: f64) -> f64 {
+    let p = 10f64.powf(v.log10().floor());
+    [1.0, 2.0, 2.5, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|x| *x >= v)
+        .unwrap_or(10.0 * p)
 }
 
 fn raw_points(b: &Bounds) -> [(f64, f64); 2] {
@@ -408,6 +578,14 @@ mod tests {
             let m = (c.yy * dx * dx - 2.0 * c.xy * dx * dy + c.xx * dy * dy) / det;
             assert!((m - 4.0).abs() < 1e-9, "{m}");
         }
+    }
+
+    #[test]
+    fn nice_ceilings() {
+        assert_eq!(nice_ceil(0.7), 1.0);
+        assert_eq!(nice_ceil(1.0), 1.0);
+        assert_eq!(nice_ceil(130.0), 200.0);
+        assert_eq!(nice_ceil(23.0), 25.0);
     }
 
     #[test]

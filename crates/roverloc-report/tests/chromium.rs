@@ -1,6 +1,6 @@
 //! Issue 12, item 4: the example report opens in headless Chromium (Debian's `chromium`) and
 //! renders with its figures: a screenshot is taken and is not blank, the header's styling is
-//! applied, the live DOM holds the three SVG figures and the two embedded rasters, and
+//! applied, the live DOM holds the four SVG figures and the two embedded rasters, and
 //! Chromium logs no console message (a control page under the report's Content-Security-Policy
 //! that tries a network image and an inline script shows that both are refused and that the
 //! console check does see such refusals).
@@ -106,6 +106,15 @@ fn chromium(
     run
 }
 
+/// A scratch folder removed when the test ends, pass or fail.
+struct Scratch(PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
 /// Console messages Chromium logged (`…:CONSOLE(line)] "message", source: …`).
 fn console_lines(stderr: &str) -> Vec<&str> {
     stderr.lines().filter(|l| l.contains(":CONSOLE")).collect()
@@ -124,6 +133,7 @@ fn the_example_report_renders_in_headless_chromium() {
     };
     let dir = std::env::temp_dir().join(format!("roverloc-report-chromium-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    let _scratch = Scratch(dir.clone());
     let report = dir.join("report.html");
     let html = roverloc_report::render_html(&roverloc_report::ReportInput::example()).unwrap();
     std::fs::write(&report, &html).unwrap();
@@ -237,7 +247,7 @@ fn the_example_report_renders_in_headless_chromium() {
     let dom = &run.stdout;
     assert_eq!(
         dom.matches("<svg role=\"img\"").count(),
-        3,
+        4,
         "SVG figures in the DOM"
     );
     assert_eq!(
@@ -258,5 +268,4 @@ fn the_example_report_renders_in_headless_chromium() {
             "section {id} not in the DOM"
         );
     }
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -58,7 +58,10 @@ fn the_example_renders_every_section_with_its_figures() {
         .descendants()
         .filter(|n| n.has_tag_name("svg") && n.attribute("role") == Some("img"))
         .count();
-    assert_eq!(figures, 3, "traverse, DEM and attitude figures");
+    assert_eq!(
+        figures, 4,
+        "traverse map and close-ups, DEM and attitude figures"
+    );
     let images = doc
         .descendants()
         .filter(|n| n.has_tag_name("image"))
@@ -284,7 +287,7 @@ fn every_figure_is_well_formed_svg() {
         n += 1;
         rest = &rest[end..];
     }
-    assert_eq!(n, 3);
+    assert_eq!(n, 4);
 }
 
 fn debase64(s: &str) -> Vec<u8> {
