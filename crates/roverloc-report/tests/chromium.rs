@@ -5,7 +5,8 @@
 //! that tries a network image and an inline script shows that both are refused and that the
 //! console check does see such refusals).
 //!
-//! Skips with a message when `/usr/bin/chromium` (or `chromium` on `PATH`) is absent, unless
+//! The browser is `$ROVERLOC_CHROMIUM` when set, else `/usr/bin/chromium`, else `chromium` on
+//! `PATH`. Skips with a message when it is absent, unless
 //! `ROVERLOC_REQUIRE_CHROMIUM=1` (set by `.ci/run`), which turns the skip into a failure.
 //! `ROVERLOC_REPORT_SCREENSHOT=path.png` keeps the screenshot (the user guide's image comes
 //! from it; `ROVERLOC_REPORT_WINDOW=1280,1600` sets the window size).
@@ -32,6 +33,10 @@ const FLAGS: [&str; 11] = [
 ];
 
 fn find_chromium() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("ROVERLOC_CHROMIUM") {
+        let p = PathBuf::from(p);
+        return p.exists().then_some(p);
+    }
     let fixed = Path::new("/usr/bin/chromium");
     if fixed.exists() {
         return Some(fixed.to_path_buf());
@@ -124,7 +129,9 @@ fn console_lines(stderr: &str) -> Vec<&str> {
 fn the_example_report_renders_in_headless_chromium() {
     let Some(bin) = find_chromium() else {
         if std::env::var("ROVERLOC_REQUIRE_CHROMIUM").as_deref() == Ok("1") {
-            panic!("ROVERLOC_REQUIRE_CHROMIUM=1 but no chromium at /usr/bin/chromium or on PATH");
+            panic!(
+                "ROVERLOC_REQUIRE_CHROMIUM=1 but no chromium ($ROVERLOC_CHROMIUM, /usr/bin/chromium or on PATH)"
+            );
         }
         eprintln!(
             "SKIPPED: chromium not installed (apt-get install chromium); set ROVERLOC_REQUIRE_CHROMIUM=1 to make this a failure"

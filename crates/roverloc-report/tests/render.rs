@@ -403,6 +403,7 @@ fn a_500_px_hillshade_keeps_the_page_under_1_mb() {
         d.cell_m = 10.0 / n as f64;
         d.feasible = Some((0..n * n).map(|i| (i / n + i % n) % 7 < 4).collect());
         let html = render(&input);
+        eprintln!("{n} × {n} hillshade: page {} bytes", html.len());
         assert!(html.len() < 1_000_000, "{n} px: {} bytes", html.len());
         if n > 800 {
             assert!(html.contains("Embedded at 1/3 resolution"));
