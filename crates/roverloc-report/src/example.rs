@@ -260,9 +260,9 @@ impl ReportInput {
             date: Some("2026-12-12 21:00 UTC".into()),
             key_numbers: vec![
                 KeyNumber::new("Relative localization error", Some(0.41), "%").with_detail("of path length, proposed"),
-                KeyNumber::new("Navcam position error δ", Some(3.68), "mm").with_detail("mean over stations, proposed"),
+                KeyNumber::new("Navcam position error δ", Some(3.73), "mm").with_detail("mean over stations, proposed"),
                 KeyNumber::new("Navcam angle error", Some(0.235), "°").with_detail("mean over stations, proposed"),
-                KeyNumber::new("DEM MAE at 2–6 m", Some(8.2), "mm").with_detail("kriging"),
+                KeyNumber::new("DEM MAE at 2–6 m", Some(8.68), "mm").with_detail("kriging, cell-weighted"),
                 KeyNumber::new("Attitude prediction RMS", att_rms, "°").with_detail("pitch and roll, 5 sites"),
                 KeyNumber::new("Seconds per station", Some(11.3), "s").with_detail("end to end, 2 cores"),
             ],
