@@ -51,7 +51,7 @@ use crate::camera_model::FixedCamera;
 use crate::station_ties::{CameraRole, StationTies};
 
 /// The methods compared.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AdjustMethod {
     /// Joint-angle poses only.
@@ -123,11 +123,12 @@ impl Default for AdjustOptions {
 }
 
 /// The refined pose of one Navcam pair.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairPose {
     /// Pair index (from the station file).
     pub index: usize,
     /// `T_rover_navcam_l`.
+    #[serde(with = "crate::station_products::se3_serde")]
     pub T_rover_navcam_l: Se3,
     /// Its 6×6 covariance (right tangent `[ρ; φ]`, camera axes), when estimated.
     pub covariance: Option<Matrix6<f64>>,
@@ -152,13 +153,14 @@ impl PairPose {
 }
 
 /// Result of one method.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MethodResult {
     /// The method.
     pub method: AdjustMethod,
     /// Per Navcam pair.
     pub pairs: Vec<PairPose>,
     /// Refined `T_rover_hazcam_l`, if the station has a Hazcam pair.
+    #[serde(with = "crate::station_products::se3_serde::option")]
     pub T_rover_hazcam_l: Option<Se3>,
     /// σ̂0 in pixels (eq. 14), for the adjustments.
     pub sigma0_px: Option<f64>,
@@ -175,7 +177,7 @@ pub struct MethodResult {
 }
 
 /// The three methods on one station.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Adjustment {
     /// Classical-TR.
     pub classical_tr: MethodResult,
@@ -188,6 +190,7 @@ pub struct Adjustment {
     /// Observations rejected as outliers.
     pub rejected_observations: usize,
     /// `T_rover_cam` of every image of the setup under the proposed method.
+    #[serde(with = "crate::station_products::se3_serde::vec")]
     pub T_rover_cam: Vec<Se3>,
     /// Covariance of each image's pose block under the proposed method (right tangent of
     /// `T_cam_rover`).

@@ -7,6 +7,7 @@
 //! | [`block_adjustment`] | multiview block adjustment with joint-angle pseudo-observations; Classical-TR and BA+Geometry on the same tie points | seed 002 eqs. 8–15 |
 //! | [`station_localization`] | 3D–3D matches between stations, RANSAC, WTLS similarity with covariance, chaining, NEES | seed 000 |
 //! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth | — |
+//! | [`station_products`] | the persisted form of a processed station (bit-exact serde round trip) for resumable runs | — |
 //!
 //! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
 //! run the same on mission data arranged in the documented format (`docs/FORMATS.md`).
@@ -38,6 +39,7 @@ pub mod block_adjustment;
 pub mod camera_model;
 pub mod pipeline;
 pub mod station_localization;
+pub mod station_products;
 pub mod station_ties;
 
 use std::path::PathBuf;

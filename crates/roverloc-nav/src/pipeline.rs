@@ -55,6 +55,31 @@ pub struct StationResult {
     pub time_s: f64,
 }
 
+/// What station-to-station localization uses of a processed station: its station points and
+/// the common rotation error of its Navcam block. Implemented by [`StationResult`] and by its
+/// persisted form [`crate::station_products::StationProducts`], so that a traverse can be
+/// localized from stations adjusted in an earlier run.
+pub trait LocalizationInput {
+    /// Station points (rover frame).
+    fn station_points(&self) -> &[StationPoint];
+    /// [`StationResult::frame_rotation_covariance`].
+    fn frame_rotation_covariance(&self) -> Matrix3<f64>;
+    /// [`StationResult::frame_pivot_rover`].
+    fn frame_pivot_rover(&self) -> Vector3<f64>;
+}
+
+impl LocalizationInput for StationResult {
+    fn station_points(&self) -> &[StationPoint] {
+        &self.points
+    }
+    fn frame_rotation_covariance(&self) -> Matrix3<f64> {
+        self.frame_rotation_covariance
+    }
+    fn frame_pivot_rover(&self) -> Vector3<f64> {
+        self.frame_pivot_rover
+    }
+}
+
 /// Errors of one method against the truth (seed 002 Table I).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MethodErrors {
@@ -193,7 +218,7 @@ pub fn evaluate(adj: &Adjustment, truth: &StationTruth) -> Vec<MethodErrors> {
 /// blocks: a rotation δ of A's block about its pivot `m_A` moves `T_A_B` by the left
 /// perturbation `[m_A × δ; δ]`, i.e. by `Ad(T⁻¹)[[m_A]×; I] δ` in its right tangent; one of B's
 /// block by the right perturbation `−[[m_B]×; I] δ`.
-pub fn frame_covariance(T_A_B: &Se3, a: &StationResult, b: &StationResult) -> Matrix6<f64> {
+pub fn frame_covariance<R: LocalizationInput>(T_A_B: &Se3, a: &R, b: &R) -> Matrix6<f64> {
     let lever = |m: &Vector3<f64>| {
         let mut j = SMatrix::<f64, 6, 3>::zeros();
         j.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.cross_matrix());
@@ -201,10 +226,10 @@ pub fn frame_covariance(T_A_B: &Se3, a: &StationResult, b: &StationResult) -> Ma
             .copy_from(&Matrix3::identity());
         j
     };
-    let ja = T_A_B.inverse().adjoint() * lever(&a.frame_pivot_rover);
-    let jb = -lever(&b.frame_pivot_rover);
-    let m = ja * a.frame_rotation_covariance * ja.transpose()
-        + jb * b.frame_rotation_covariance * jb.transpose();
+    let ja = T_A_B.inverse().adjoint() * lever(&a.frame_pivot_rover());
+    let jb = -lever(&b.frame_pivot_rover());
+    let m = ja * a.frame_rotation_covariance() * ja.transpose()
+        + jb * b.frame_rotation_covariance() * jb.transpose();
     0.5 * (m + m.transpose())
 }
 
@@ -242,8 +267,8 @@ pub struct TraverseLocalization {
 /// pose, with zero covariance). With `opts.prior_T_A_B` set (to any value), every leg is
 /// guided by the telemetered relative pose of its two stations. A leg without a solution falls back to the telemetry's
 /// relative pose with a loose covariance (σ 10 % of the distance + 5 cm, 1°) and a warning.
-pub fn localize_traverse(
-    stations: &[(&Station, &StationResult)],
+pub fn localize_traverse<R: LocalizationInput>(
+    stations: &[(&Station, &R)],
     T_world_first: Se3,
     opts: &LocalizeOptions,
 ) -> TraverseLocalization {
@@ -262,7 +287,7 @@ pub fn localize_traverse(
                 .map(|_| sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover),
             ..opts.clone()
         };
-        let l = localize(&ra.points, &rb.points, &lopts).map_err(|e| e.to_string());
+        let l = localize(ra.station_points(), rb.station_points(), &lopts).map_err(|e| e.to_string());
         let (T, C, Tu) = match &l {
             Ok(x) => (
                 x.T_A_B,

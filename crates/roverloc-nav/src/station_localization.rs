@@ -46,13 +46,14 @@ use crate::block_adjustment::Adjustment;
 use crate::station_ties::{CameraRole, StationTies, intersect};
 
 /// A terrain point of one station, in its rover frame.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StationPoint {
     /// Position, metres.
     pub p_rover: Vector3<f64>,
     /// Covariance, m².
     pub cov_rover: Matrix3<f64>,
     /// Descriptor (first Navcam-left observation).
+    #[serde(with = "crate::station_products::descriptor_serde")]
     pub descriptor: Descriptor,
 }
 
