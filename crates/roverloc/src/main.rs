@@ -1,7 +1,8 @@
 //! `roverloc`: planetary-rover visual localization and terrain-based pose prediction.
 //!
 //! A thin binary over the library crates (see `docs/ARCHITECTURE.md`). Exit codes: 0 success,
-//! 1 a failure of the run (bad input, unsolvable problem), 2 a usage error (from clap).
+//! 1 a failure of the run (bad input, unsolvable problem), 2 a usage error (from clap), 3 a
+//! partial mission (`run`, `demo`: some stations failed, the rest completed).
 #![allow(non_snake_case)]
 
 /// `println!` that returns a broken pipe as an error (handled as success in `main`) instead
@@ -33,6 +34,7 @@ use clap::{Parser, Subcommand};
 /// Examples:
 ///   roverloc demo                                  # the built-in simulated traverse
 ///   roverloc demo --seed 7 --stations 5 --out out/ # another traverse
+///   roverloc run --config mission.toml             # the pipeline on a drive's data (resumable)
 ///   roverloc adjust sim-data/stations/000 --json    # seed-002 block adjustment of a station
 ///   roverloc localize sim-data/stations/000 sim-data/stations/001   # seed-000 localization
 ///   roverloc solve similarity --problems data/similarity.stripped.jsonl --out results.jsonl
@@ -55,6 +57,8 @@ struct Cli {
 enum Command {
     /// Run the main job on the built-in simulated rover traverse and write a summary.
     Demo(cli::demo::DemoArgs),
+    /// Run the mission pipeline on a data set described by a mission file (resumable).
+    Run(cli::run::RunArgs),
     /// Solve batches of geometry problems in the benchmark harness's JSON Lines format.
     Solve(cli::solve::SolveArgs),
     /// Project points or unproject pixels through a camera model (PDS label, M20 metadata, JSON/TOML).
@@ -106,6 +110,7 @@ fn main() -> ExitCode {
         .init();
     let result = match &cli.command {
         Command::Demo(args) => cli::demo::run(args),
+        Command::Run(args) => cli::run::run(args),
         Command::Solve(args) => cli::solve::run(args),
         Command::Camera(args) => cli::camera::run(args).map(|()| ExitCode::SUCCESS),
         Command::Rig(args) => cli::rig::run(args),

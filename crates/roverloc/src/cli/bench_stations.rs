@@ -75,7 +75,8 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
                 args.image_px,
             )?;
         }
-        let r = run_dataset(&root, &args.pipeline)?;
+        let run_out = args.out.join(format!("seed-{seed}-run"));
+        let r = run_dataset(&root, &run_out, &args.pipeline, false, false)?;
         let mut s = r.summary;
         s["seed"] = json!(seed);
         if !args.json {

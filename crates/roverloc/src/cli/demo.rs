@@ -11,7 +11,11 @@
 //! `relative_localization_error_pct` {wtls, umeyama} (final position error / path length),
 //! `navcam_position_error_mm` and `navcam_angle_error_deg` {classical_tr, ba_geometry,
 //! proposed} (mean over the left Navcams of all stations; the angle is that of
-//! `R_est·R_trueᵀ`).
+//! `R_est·R_trueᵀ`), and per stage `stages` / `timings_s.stages`.
+//!
+//! The stages run on the mission runner of `roverloc run` ([`super::stages`]): their outputs
+//! land in `OUT/stations/NNN/` and `OUT/` as for a mission; `--resume` reuses those whose
+//! inputs are unchanged.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -19,15 +23,14 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use roverloc_data::Dataset;
-use roverloc_nav::pipeline::{StationResult, evaluate, localize_traverse, process_station};
 use roverloc_sim::dataset::{DatasetOptions, write_dataset};
 use roverloc_sim::simulation::Simulation;
 use serde_json::{Value, json};
 
-use super::localize::{evaluate_traverse, traverse_json};
-use super::output::write_atomic;
-use super::station::{PipelineArgs, small_rig, small_scene, station_json};
+use super::mission::{Anchor, LocalizeSection, Mission};
+use super::run::write_summary;
+use super::stages::{Completion, RunOptions, run_mission};
+use super::station::{PipelineArgs, small_rig, small_scene};
 
 /// Arguments of `roverloc demo`.
 #[derive(Args, Debug)]
@@ -60,6 +63,9 @@ pub struct DemoArgs {
     image_px: u32,
     #[command(flatten)]
     pipeline: PipelineArgs,
+    /// Reuse the stage outputs already in OUT whose inputs are unchanged (default: rerun all).
+    #[arg(long)]
+    resume: bool,
     /// Print the summary as one JSON object on stdout instead of the table.
     #[arg(long)]
     json: bool,
@@ -69,114 +75,51 @@ pub struct DemoArgs {
 pub struct DatasetRun {
     /// The summary object (summary.json).
     pub summary: Value,
-    /// Per-station JSON.
-    pub stations: Vec<Value>,
+    /// How far the mission got.
+    pub completion: Completion,
 }
 
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-}
-
-/// Processes every station of a data set, localizes the traverse and evaluates both against
-/// the truth (the demo and `bench stations`).
+/// Runs the mission stages ([`super::stages`]) on a simulated data set with truth — every
+/// station adjusted, the traverse localized from the first station's true pose — and
+/// evaluates both against the truth (the demo and `bench stations`). Outputs go to `out`;
+/// `resume` skips the units whose inputs are unchanged.
 ///
 /// # Errors
 /// Unreadable data sets; fewer than two processed stations.
-pub fn run_dataset(root: &Path, args: &PipelineArgs) -> Result<DatasetRun> {
-    let opts = args.options()?;
-    let ds = Dataset::open(root)?;
-    let mut warnings = vec![];
-    let mut done: Vec<(roverloc_data::Station, StationResult)> = vec![];
-    let t0 = Instant::now();
-    for k in 0..ds.manifest.stations.len() {
-        let st = ds.station(k)?;
-        match process_station(&st, &ds.rig, &opts) {
-            Ok(r) => {
-                warnings.extend(r.warnings.iter().cloned());
-                done.push((st, r));
-            }
-            Err(e) => warnings.push(format!("station {}: {e}; skipped", st.index)),
-        }
-    }
-    let t_adjust = t0.elapsed().as_secs_f64();
-    if done.len() < 2 {
-        bail!("fewer than two stations could be processed: {warnings:?}");
-    }
-    let truth: Vec<_> = done
-        .iter()
-        .map(|(s, _)| ds.truth_of(s.index).cloned())
-        .collect::<Option<Vec<_>>>()
-        .context("the data set has no truth for every station")?;
-    let t1 = Instant::now();
-    let pairs: Vec<_> = done.iter().map(|(s, r)| (s, r)).collect();
-    let trav = localize_traverse(&pairs, truth[0].T_world_rover, &args.localize_options());
-    let t_localize = t1.elapsed().as_secs_f64();
-    warnings.extend(trav.warnings.iter().cloned());
-    let eval = evaluate_traverse(&trav, &truth);
-    // Mean errors over the left Navcams of all stations, per method.
-    let mut pos = serde_json::Map::new();
-    let mut ang = serde_json::Map::new();
-    let mut sigma0 = serde_json::Map::new();
-    for key in ["classical_tr", "ba_geometry", "proposed"] {
-        let (mut d, mut a, mut s0) = (vec![], vec![], vec![]);
-        for ((_, r), t) in done.iter().zip(&truth) {
-            for e in evaluate(&r.adjustment, t) {
-                if e.method == key {
-                    d.extend(e.position_error_m.iter().map(|v| v * 1e3));
-                    a.extend(e.angle_error_rad.iter().map(|v| v.to_degrees()));
-                }
-            }
-            let m = match key {
-                "classical_tr" => None,
-                "ba_geometry" => r.adjustment.ba_geometry.as_ref(),
-                _ => Some(&r.adjustment.proposed),
-            };
-            if let Some(x) = m.and_then(|m| m.sigma0_px) {
-                s0.push(x);
-            }
-        }
-        pos.insert(key.into(), json!(mean(&d)));
-        ang.insert(key.into(), json!(mean(&a)));
-        sigma0.insert(key.into(), json!(mean(&s0)));
-    }
-    let stations: Vec<Value> = done
-        .iter()
-        .zip(&truth)
-        .map(|((_, r), t)| station_json(r, Some(t)))
-        .collect();
-    let times: Vec<f64> = done.iter().map(|(s, _)| s.time_s).collect();
-    let sim_time: Vec<f64> = done
-        .iter()
-        .map(|(_, r)| r.adjustment.proposed.time_s)
-        .collect();
-    let similarity_s: Vec<f64> = trav
-        .legs
-        .iter()
-        .filter_map(|l| l.localization.as_ref().ok().map(|x| x.time_similarity_s))
-        .collect();
-    let summary = json!({
-        "seed": ds.manifest.seed,
-        "stations": done.len(),
-        "path_length_m": eval["path_length_m"],
-        "relative_localization_error_pct": eval["relative_localization_error_pct"],
-        "final_position_error_m": eval["final_position_error_m"],
-        "navcam_position_error_mm": pos,
-        "navcam_angle_error_deg": ang,
-        "sigma0_px": sigma0,
-        "mean_position_nees": eval["mean_position_nees"],
-        "mean_leg_pose_nees": eval["mean_leg_pose_nees"],
-        "legs": eval["legs"],
-        "traverse": traverse_json(&trav, &times),
-        "warnings": warnings,
-        "timings_s": {
-            "stations": t_adjust,
-            "localization": t_localize,
-            "per_station": t_adjust / done.len() as f64,
-            "proposed_adjustment_mean": mean(&sim_time),
-            "similarity_per_leg_mean": mean(&similarity_s),
+pub fn run_dataset(
+    root: &Path,
+    out: &Path,
+    args: &PipelineArgs,
+    resume: bool,
+    progress: bool,
+) -> Result<DatasetRun> {
+    args.options()?;
+    let m = Mission {
+        file: None,
+        dataset: root.to_path_buf(),
+        out: out.to_path_buf(),
+        pipeline: args.clone(),
+        localize: LocalizeSection {
+            anchor: Anchor::Truth,
         },
-    });
-    Ok(DatasetRun { summary, stations })
+        terrain: Default::default(),
+        predict: Default::default(),
+        report: Default::default(),
+    };
+    let r = run_mission(
+        &m,
+        &RunOptions {
+            force: !resume,
+            progress,
+        },
+    )?;
+    if let Completion::Nothing(why) = &r.completion {
+        bail!("{why}: {:?}", r.summary["warnings"]);
+    }
+    Ok(DatasetRun {
+        summary: r.summary,
+        completion: r.completion,
+    })
 }
 
 /// Simulates and writes the data set of the demo / bench into `target` (replacing it).
@@ -224,7 +167,11 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     }
     let t0 = Instant::now();
     let root = args.out.join("dataset");
-    let bar = indicatif::ProgressBar::new_spinner();
+    let bar = if args.json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new_spinner()
+    };
     bar.set_message("rendering the traverse");
     let t_sim = simulate_dataset(
         &root,
@@ -234,9 +181,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         &args.yaw_deg,
         args.image_px,
     )?;
-    bar.set_message("adjusting and localizing");
-    let run = run_dataset(&root, &args.pipeline)?;
     bar.finish_and_clear();
+    let run = run_dataset(&root, &args.out, &args.pipeline, args.resume, !args.json)?;
     let mut summary = run.summary;
     summary["seed"] = json!(args.seed);
     summary["config"] = json!({
@@ -248,15 +194,11 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         "pixel_sigma_px": args.pipeline.pixel_sigma_px,
     });
     summary["timings_s"]["simulate"] = json!(t_sim);
+    summary["timings_s"]["stages"]["simulate"] = json!(t_sim);
     let total = t0.elapsed().as_secs_f64();
     summary["timings_s"]["total"] = json!(total);
     summary["seconds_per_station"] = json!(total / args.stations as f64);
-    write_atomic(
-        &args.out.join("stations.json"),
-        (serde_json::to_string_pretty(&run.stations)? + "\n").as_bytes(),
-    )?;
-    let text = serde_json::to_string_pretty(&summary).context("summary")? + "\n";
-    write_atomic(&args.out.join("summary.json"), text.as_bytes())?;
+    write_summary(&args.out, &summary)?;
     if args.json {
         outln!("{}", serde_json::to_string(&summary).context("summary")?);
     } else {
@@ -291,10 +233,11 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
             );
         }
         outln!("  seed 000 reports 4.59 % (Yutu, real images); seed 002's best δ is 2.1 mm");
+        outln!("stages (seconds): {}", summary["timings_s"]["stages"]);
         for w in summary["warnings"].as_array().into_iter().flatten() {
             outln!("warning: {}", w.as_str().unwrap_or_default());
         }
         outln!("wrote {}", args.out.join("summary.json").display());
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(ExitCode::from(run.completion.exit_code()))
 }

@@ -16,8 +16,11 @@ use roverloc_nav::pipeline::{MethodErrors, StationOptions, StationResult, evalua
 use roverloc_sim::scene::SceneConfig;
 use serde_json::{Value, json};
 
-/// Flags of the station pipeline shared by `adjust`, `localize` and `demo`.
-#[derive(Args, Debug, Clone)]
+/// Flags of the station pipeline shared by `adjust`, `localize` and `demo`; also the
+/// `[pipeline]` section of `mission.toml` (same names, underscores; [`Default`] gives the
+/// flags' defaults).
+#[derive(Args, Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PipelineArgs {
     /// Joint-angle precision σ_r of the mast telemetry, degrees (seed 002: 0.3).
     #[arg(long, default_value_t = 0.3)]
@@ -35,6 +38,18 @@ pub struct PipelineArgs {
     /// guiding the search with the telemetered relative pose.
     #[arg(long)]
     pub no_telemetry_guidance: bool,
+}
+
+impl Default for PipelineArgs {
+    fn default() -> Self {
+        Self {
+            joint_sigma_deg: 0.3,
+            pixel_sigma_px: 0.2,
+            max_features: 2000,
+            ties_per_link: 100,
+            no_telemetry_guidance: false,
+        }
+    }
 }
 
 impl PipelineArgs {
@@ -267,4 +282,22 @@ pub fn small_scene(seed: u64, stations: usize, spacing_m: f64, yaw_deg: &[f64]) 
     s.check_points.navcam_per_station = 0;
     s.check_points.hazcam_per_station = 0;
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        pipeline: PipelineArgs,
+    }
+
+    #[test]
+    fn default_is_the_flags_defaults() {
+        let f = Flags::try_parse_from(["x"]).unwrap();
+        assert_eq!(f.pipeline, PipelineArgs::default());
+    }
 }

@@ -1,0 +1,429 @@
+//! The mission stages of `roverloc run` and `roverloc demo` on the resumable runner
+//! ([`super::runner`]): `adjust` per station, then `localize` over the traverse; `summary.json`
+//! from what they persisted.
+//!
+//! - **adjust** (one unit per station of `dataset.toml`, outputs in `OUT/stations/NNN/`, NNN
+//!   the station's position in the manifest): `adjustment.json` (the JSON of `roverloc
+//!   adjust`, with the seed-002 errors when the data set has truth), `tie_points.csv`,
+//!   `station.cbor` ([`StationProducts`]: station points with covariances and descriptors, the
+//!   Navcam block's rotation covariance, the adjusted poses — all localization needs).
+//!   Fingerprint: the `[pipeline]` options, the rig file, `station.toml`, every image of the
+//!   station, the truth file when present.
+//! - **localize** (one unit, outputs in `OUT/`): `localization.json` (the JSON of `roverloc
+//!   localize`, with `evaluation` when every station has truth), `trajectory_wtls.tum`,
+//!   `trajectory_umeyama.tum`. Fingerprint: `[pipeline]`, `[localize]`, the adjust fingerprints
+//!   of the stations it chains (in order), the truth file when used. Stations whose adjustment
+//!   failed are left out: the leg goes from the last good station to the next good one.
+//!
+//! A station that cannot be read (e.g. `station.toml` without its telemetry), or whose
+//! images cannot be decoded, fails its `adjust` unit: it is listed in `failed_stations` with
+//! the error (file and field), logged as a warning, and the rest goes on.
+//!
+//! Extension points (the terrain, predict and report stages, options `Mission::terrain`,
+//! `::predict`, `::report`): `terrain` as one unit per good station after `adjust` (inputs:
+//! the station's images, `station.cbor`'s adjusted poses and the adjust fingerprint),
+//! `predict` as one unit on the last good station after `localize` and `terrain`, `report`
+//! last, fed with every upstream fingerprint — each a [`Unit`], a [`Runner::run`] closure and
+//! a read-back, as `adjust` and `localize` here.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use roverloc_data::{Dataset, Station};
+use roverloc_nav::pipeline::{localize_traverse, process_station};
+use roverloc_nav::station_products::StationProducts;
+use serde_json::{Value, json};
+
+use super::localize::{evaluate_traverse, traverse_json, tum};
+use super::mission::{Anchor, Mission};
+use super::output::write_atomic;
+use super::runner::{Fingerprint, Outcome, Output, Runner, Unit, read_cbor, read_json};
+use super::station::{station_json, tie_points_csv};
+
+/// Format versions of the stages' outputs (enter the fingerprints).
+const ADJUST_VERSION: u32 = 1;
+const LOCALIZE_VERSION: u32 = 1;
+const ADJUST_OUTPUTS: [&str; 3] = ["adjustment.json", "tie_points.csv", "station.cbor"];
+const LOCALIZE_OUTPUTS: [&str; 3] = [
+    "localization.json",
+    "trajectory_wtls.tum",
+    "trajectory_umeyama.tum",
+];
+
+/// How to run a mission.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Rerun every unit even when its outputs are up to date.
+    pub force: bool,
+    /// Draw progress bars (stderr).
+    pub progress: bool,
+}
+
+/// How far a mission got (the exit code of `roverloc run`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Completion {
+    /// Every station and stage completed (exit 0).
+    Complete,
+    /// Some stations failed; the traverse was localized over the others (exit 3).
+    Partial,
+    /// No traverse: fewer than two stations adjusted, or localization failed (exit 1).
+    Nothing(String),
+}
+
+impl Completion {
+    /// The documented exit code.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Completion::Complete => 0,
+            Completion::Partial => 3,
+            Completion::Nothing(_) => 1,
+        }
+    }
+}
+
+/// What [`run_mission`] produced.
+pub struct MissionRun {
+    /// The summary (written to `summary.json` by the caller, who may add keys).
+    pub summary: Value,
+    /// How far it got.
+    pub completion: Completion,
+}
+
+/// A station whose adjustment is available.
+struct Adjusted {
+    folder: String,
+    station: Station,
+    products: StationProducts,
+    json: Value,
+    fingerprint: String,
+}
+
+/// The truth file of a data set, when it has one.
+fn truth_file(ds: &Dataset) -> Option<PathBuf> {
+    let t = ds.manifest.truth.as_ref()?;
+    Some(ds.root.join(t).join("stations.toml")).filter(|p| p.is_file())
+}
+
+/// Reads station `k` and fingerprints its adjustment.
+fn adjust_unit(
+    ds: &Dataset,
+    k: usize,
+    dir: &Path,
+    m: &Mission,
+    truth: Option<&Path>,
+) -> Result<(Unit, Station)> {
+    let st = ds.station(k)?;
+    st.check_images()?;
+    let mut f = Fingerprint::new("adjust", ADJUST_VERSION)
+        .json("pipeline", &m.pipeline)?
+        .file("rig", &ds.root.join(&ds.manifest.rig))?
+        .file("station", &st.file)?;
+    for p in &st.navcam_pairs {
+        f = f.file("image", &p.left)?.file("image", &p.right)?;
+    }
+    if let Some(h) = &st.hazcam_pair {
+        f = f.file("image", &h.left)?.file("image", &h.right)?;
+    }
+    if let Some(t) = truth {
+        f = f.file("truth", t)?;
+    }
+    let unit = Unit {
+        stage: "adjust",
+        label: format!("station {k:03}"),
+        dir: dir.to_path_buf(),
+        outputs: ADJUST_OUTPUTS.to_vec(),
+        fingerprint: f.finish(),
+    };
+    Ok((unit, st))
+}
+
+/// The `adjust` stage of station `k`: run or skip, then read its outputs back.
+fn adjust(
+    ds: &Dataset,
+    k: usize,
+    m: &Mission,
+    truth: Option<&Path>,
+    runner: &mut Runner,
+) -> Result<Adjusted> {
+    let dir = m.out.join("stations").join(format!("{k:03}"));
+    let (unit, station) = match adjust_unit(ds, k, &dir, m, truth) {
+        Ok(x) => x,
+        Err(e) => {
+            runner.fail("adjust", &dir, &ADJUST_OUTPUTS);
+            return Err(e);
+        }
+    };
+    let opts = m.pipeline.options()?;
+    let outcome = runner.run(&unit, || {
+        let r = process_station(&station, &ds.rig, &opts)?;
+        let truth = ds.truth_of(station.index);
+        Ok(vec![
+            Output::json("adjustment.json", &station_json(&r, truth))?,
+            Output::new("tie_points.csv", tie_points_csv(&r)),
+            Output::cbor("station.cbor", &StationProducts::of(&r))?,
+        ])
+    });
+    if let Outcome::Failed(e) = outcome {
+        bail!("{e}");
+    }
+    Ok(Adjusted {
+        folder: ds.manifest.stations[k].clone(),
+        products: read_cbor(&unit.output("station.cbor"))?,
+        json: read_json(&unit.output("adjustment.json"))?,
+        station,
+        fingerprint: unit.fingerprint,
+    })
+}
+
+/// The `localize` stage over the adjusted stations; returns `localization.json`.
+fn localize(
+    ds: &Dataset,
+    good: &[Adjusted],
+    m: &Mission,
+    truth: Option<&Path>,
+    runner: &mut Runner,
+) -> Result<Value> {
+    let truths: Option<Vec<_>> = good
+        .iter()
+        .map(|g| ds.truth_of(g.station.index).cloned())
+        .collect();
+    let mut f = Fingerprint::new("localize", LOCALIZE_VERSION)
+        .json("pipeline", &m.pipeline)?
+        .json("localize", &m.localize)?;
+    for g in good {
+        f = f.text("station", &format!("{} {}", g.folder, g.fingerprint));
+    }
+    if let (Some(t), Some(_)) = (truth, &truths) {
+        f = f.file("truth", t)?;
+    }
+    let unit = Unit {
+        stage: "localize",
+        label: "traverse".into(),
+        dir: m.out.clone(),
+        outputs: LOCALIZE_OUTPUTS.to_vec(),
+        fingerprint: f.finish(),
+    };
+    let outcome = runner.run(&unit, || {
+        let T_first = match (m.localize.anchor, &truths) {
+            (Anchor::Telemetry, _) => good[0].station.telemetry.T_world_rover,
+            (Anchor::Truth, Some(t)) => t[0].T_world_rover,
+            (Anchor::Truth, None) => bail!(
+                "[localize] anchor = \"truth\" but the data set has no truth for station {}",
+                good[0].folder
+            ),
+        };
+        let pairs: Vec<_> = good.iter().map(|g| (&g.station, &g.products)).collect();
+        let trav = localize_traverse(&pairs, T_first, &m.pipeline.localize_options());
+        let times: Vec<f64> = good.iter().map(|g| g.station.time_s).collect();
+        let mut v = traverse_json(&trav, &times);
+        v["evaluation"] = truths
+            .as_deref()
+            .map_or(Value::Null, |t| evaluate_traverse(&trav, t));
+        Ok(vec![
+            Output::json("localization.json", &v)?,
+            Output::new("trajectory_wtls.tum", tum(&times, &trav.T_world_rover)),
+            Output::new(
+                "trajectory_umeyama.tum",
+                tum(&times, &trav.T_world_rover_umeyama),
+            ),
+        ])
+    });
+    if let Outcome::Failed(e) = outcome {
+        bail!("{e}");
+    }
+    read_json(&unit.output("localization.json"))
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Runs the mission's stages (module doc) and assembles the summary.
+///
+/// # Errors
+/// An unreadable data set or rig, invalid options, an output folder that cannot be written.
+/// Failing stations are not errors (see [`Completion`]).
+pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
+    let ds = Dataset::open(&m.dataset)
+        .with_context(|| format!("data set {}", m.dataset.display()))?;
+    if m.localize.anchor == Anchor::Truth && ds.truth.is_empty() {
+        bail!(
+            "{}: [localize] anchor = \"truth\" but the data set {} has no truth",
+            m.file
+                .as_deref()
+                .map_or("mission".into(), |p| p.display().to_string()),
+            m.dataset.display()
+        );
+    }
+    std::fs::create_dir_all(&m.out)
+        .with_context(|| format!("cannot create {}", m.out.display()))?;
+    let truth = truth_file(&ds);
+    let mut runner = Runner::new(o.force, o.progress);
+    let (mut good, mut failed, mut warnings) = (vec![], vec![], vec![]);
+    let n = ds.manifest.stations.len();
+    runner.begin_stage("adjust", n);
+    for k in 0..n {
+        match adjust(&ds, k, m, truth.as_deref(), &mut runner) {
+            Ok(a) => {
+                warnings.extend(a.products.warnings.iter().cloned());
+                good.push(a);
+            }
+            Err(e) => {
+                let folder = &ds.manifest.stations[k];
+                let msg = format!("station {folder}: adjust failed: {e:#}; station left out");
+                tracing::warn!("{msg}");
+                warnings.push(msg);
+                failed.push(json!({"station": folder, "position": k, "stage": "adjust", "error": format!("{e:#}")}));
+            }
+        }
+    }
+    runner.end_stage();
+    let mut completion = if failed.is_empty() {
+        Completion::Complete
+    } else {
+        Completion::Partial
+    };
+    let mut loc = Value::Null;
+    if good.len() < 2 {
+        completion = Completion::Nothing(format!(
+            "fewer than two stations could be adjusted ({} of {n}); no traverse",
+            good.len()
+        ));
+    } else {
+        runner.begin_stage("localize", 1);
+        match localize(&ds, &good, m, truth.as_deref(), &mut runner) {
+            Ok(v) => loc = v,
+            Err(e) => {
+                let msg = format!("traverse: localize failed: {e:#}");
+                tracing::warn!("{msg}");
+                warnings.push(msg);
+                failed.push(json!({"station": null, "stage": "localize", "error": format!("{e:#}")}));
+                completion = Completion::Nothing("localization failed".into());
+            }
+        }
+        runner.end_stage();
+    }
+    // Extension points: terrain (per station), predict (last station), report (module doc).
+    warnings.extend(
+        loc["warnings"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|w| w.as_str().map(String::from)),
+    );
+    let stations: Vec<Value> = good.iter().map(|g| g.json.clone()).collect();
+    write_atomic(
+        &m.out.join("stations.json"),
+        (serde_json::to_string_pretty(&stations)? + "\n").as_bytes(),
+    )?;
+    let summary = summarize(&ds, m, &good, &loc, &runner, failed, warnings, &completion);
+    Ok(MissionRun {
+        summary,
+        completion,
+    })
+}
+
+/// The summary (`docs/FORMATS.md`, "summary.json"), from the persisted outputs only.
+fn summarize(
+    ds: &Dataset,
+    m: &Mission,
+    good: &[Adjusted],
+    loc: &Value,
+    runner: &Runner,
+    failed: Vec<Value>,
+    warnings: Vec<String>,
+    completion: &Completion,
+) -> Value {
+    // Mean errors over the left Navcams of all stations, per method (from adjustment.json).
+    let (mut pos, mut ang, mut sigma0) = (
+        serde_json::Map::new(),
+        serde_json::Map::new(),
+        serde_json::Map::new(),
+    );
+    let nums = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_f64)
+            .collect()
+    };
+    for key in ["classical_tr", "ba_geometry", "proposed"] {
+        let (mut d, mut a, mut s0) = (vec![], vec![], vec![]);
+        for g in good {
+            let e = &g.json["errors"][key];
+            d.extend(nums(&e["position_error_mm"]));
+            a.extend(nums(&e["angle_error_deg"]));
+            if key != "classical_tr"
+                && let Some(x) = g.json["methods"][key]["sigma0_px"].as_f64()
+            {
+                s0.push(x);
+            }
+        }
+        pos.insert(key.into(), json!(mean(&d)));
+        ang.insert(key.into(), json!(mean(&a)));
+        sigma0.insert(key.into(), json!(mean(&s0)));
+    }
+    let proposed_s: Vec<f64> = good
+        .iter()
+        .filter_map(|g| g.json["methods"]["proposed"]["time_s"].as_f64())
+        .collect();
+    let similarity_s: Vec<f64> = loc["legs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|l| l["time_similarity_s"].as_f64())
+        .collect();
+    let eval = &loc["evaluation"];
+    let mut traverse = loc.clone();
+    if let Some(t) = traverse.as_object_mut() {
+        t.remove("evaluation");
+    }
+    let t_adjust = runner.seconds("adjust");
+    let stages_s: serde_json::Map<String, Value> = runner
+        .stages_json()
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(k, v)| (k.clone(), v["seconds"].clone()))
+        .collect();
+    json!({
+        "dataset": m.dataset.display().to_string(),
+        "seed": ds.manifest.seed,
+        "stations": good.len(),
+        "stations_total": ds.manifest.stations.len(),
+        "completion": match completion {
+            Completion::Complete => "complete",
+            Completion::Partial => "partial",
+            Completion::Nothing(_) => "nothing",
+        },
+        "exit_code": completion.exit_code(),
+        "failed_stations": failed,
+        "stages": runner.stages_json(),
+        "options": {
+            "pipeline": m.pipeline,
+            "localize": m.localize,
+            "terrain": m.terrain,
+            "predict": m.predict,
+            "report": m.report,
+        },
+        "path_length_m": eval["path_length_m"],
+        "relative_localization_error_pct": eval["relative_localization_error_pct"],
+        "final_position_error_m": eval["final_position_error_m"],
+        "navcam_position_error_mm": pos,
+        "navcam_angle_error_deg": ang,
+        "sigma0_px": sigma0,
+        "mean_position_nees": eval["mean_position_nees"],
+        "mean_leg_pose_nees": eval["mean_leg_pose_nees"],
+        "legs": eval["legs"],
+        "traverse": traverse,
+        "warnings": warnings,
+        "timings_s": {
+            "stations": t_adjust,
+            "localization": runner.seconds("localize"),
+            "per_station": t_adjust / good.len().max(1) as f64,
+            "proposed_adjustment_mean": mean(&proposed_s),
+            "similarity_per_leg_mean": mean(&similarity_s),
+            "stages": stages_s,
+        },
+    })
+}
