@@ -287,7 +287,8 @@ pub fn localize_traverse<R: LocalizationInput>(
                 .map(|_| sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover),
             ..opts.clone()
         };
-        let l = localize(ra.station_points(), rb.station_points(), &lopts).map_err(|e| e.to_string());
+        let l =
+            localize(ra.station_points(), rb.station_points(), &lopts).map_err(|e| e.to_string());
         let (T, C, Tu) = match &l {
             Ok(x) => (
                 x.T_A_B,

@@ -184,7 +184,11 @@ impl Mission {
     ///
     /// # Errors
     /// As [`Self::read`].
-    pub fn from_toml_str(text: &str, path: &Path, out: Option<&Path>) -> Result<Self, MissionError> {
+    pub fn from_toml_str(
+        text: &str,
+        path: &Path,
+        out: Option<&Path>,
+    ) -> Result<Self, MissionError> {
         let f: MissionFile = toml::from_str(text).map_err(|e: toml::de::Error| {
             let (line, column) = e
                 .span()

@@ -80,7 +80,15 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             s["stations"],
             s["stations_total"]
         );
-        outln!("{:<10} {:>8} {:>5} {:>8} {:>7} {:>9}", "stage", "status", "ran", "skipped", "failed", "seconds");
+        outln!(
+            "{:<10} {:>8} {:>5} {:>8} {:>7} {:>9}",
+            "stage",
+            "status",
+            "ran",
+            "skipped",
+            "failed",
+            "seconds"
+        );
         for (name, v) in s["stages"].as_object().into_iter().flatten() {
             outln!(
                 "{:<10} {:>8} {:>5} {:>8} {:>7} {:>9.2}",

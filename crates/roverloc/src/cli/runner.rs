@@ -85,8 +85,8 @@ impl Fingerprint {
     /// An unreadable file (named).
     pub fn file(self, label: &str, path: &Path) -> Result<Self> {
         let mut h = Sha256::new();
-        let mut f = std::fs::File::open(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
+        let mut f =
+            std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
         std::io::copy(&mut f, &mut h).with_context(|| format!("cannot read {}", path.display()))?;
         let digest = h.finalize();
         Ok(self.item(label, &digest))
@@ -180,8 +180,8 @@ pub fn read_cbor<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 /// # Errors
 /// An unreadable or invalid file (named).
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("cannot parse {}", path.display()))
 }
 
@@ -312,11 +312,7 @@ impl Runner {
     pub fn run(&mut self, unit: &Unit, f: impl FnOnce() -> Result<Vec<Output>>) -> Outcome {
         let t0 = Instant::now();
         let outcome = if self.is_done(unit) {
-            tracing::info!(
-                "{} {}: inputs unchanged, skipped",
-                unit.stage,
-                unit.label
-            );
+            tracing::info!("{} {}: inputs unchanged, skipped", unit.stage, unit.label);
             Outcome::Skipped
         } else {
             Self::clear(unit);
@@ -472,13 +468,32 @@ mod tests {
         let f = |a: &str, b: &str| Fingerprint::new("s", 1).text(a, b).finish();
         assert_eq!(f("x", "y"), f("x", "y"));
         assert_ne!(f("x", "y"), f("xy", ""));
-        assert_ne!(f("x", "y"), Fingerprint::new("s", 2).text("x", "y").finish());
-        // Pinned: the fingerprint must not depend on the process (no random hasher keys).
-        assert_eq!(
-            Fingerprint::new("adjust", 1).finish().len(),
-            64,
-            "hex SHA-256"
+        assert_ne!(
+            f("x", "y"),
+            Fingerprint::new("s", 2).text("x", "y").finish()
         );
+        // Pinned framing (SHA-256 of length-prefixed label/value items, no process-random
+        // keys): the digest is a function of the items alone.
+        let mut h = Sha256::new();
+        for (l, v) in [
+            ("tool", TOOL_VERSION),
+            ("stage", "adjust"),
+            ("stage_version", "1"),
+            ("x", "y"),
+        ] {
+            for p in [l, v] {
+                h.update((p.len() as u64).to_le_bytes());
+                h.update(p.as_bytes());
+            }
+        }
+        let want: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(Fingerprint::new("adjust", 1).text("x", "y").finish(), want);
+        if TOOL_VERSION == "0.1.0" {
+            assert_eq!(
+                want,
+                "b4ae2668cd5b231b0b648bc8cd662ed9a590e258ba66aa65b49943d08be7bad1"
+            );
+        }
     }
 
     #[test]
@@ -506,7 +521,10 @@ mod tests {
         std::fs::remove_file(out.join("b.txt")).unwrap();
         std::fs::create_dir(out.join("b.txt")).unwrap();
         let o = stage(&out, &input, &mut r, &mut runs);
-        assert!(matches!(o, Outcome::Failed(ref e) if e.contains("b.txt")), "{o:?}");
+        assert!(
+            matches!(o, Outcome::Failed(ref e) if e.contains("b.txt")),
+            "{o:?}"
+        );
         assert!(!out.join("stage-double.json").exists());
         assert!(leftovers(&out).is_empty(), "{:?}", leftovers(&out));
         // Next run: not skipped, and it completes once the obstacle is gone.
@@ -515,9 +533,13 @@ mod tests {
         assert_eq!(std::fs::read_to_string(out.join("b.txt")).unwrap(), "33");
         // A failing closure leaves nothing behind either.
         let u = unit(&out, &input);
-        let o = r.run(&Unit { fingerprint: "other".into(), ..u }, || {
-            anyhow::bail!("boom")
-        });
+        let o = r.run(
+            &Unit {
+                fingerprint: "other".into(),
+                ..u
+            },
+            || anyhow::bail!("boom"),
+        );
         assert_eq!(o, Outcome::Failed("boom".into()));
         assert!(!out.join("a.txt").exists() && !out.join("stage-double.json").exists());
         let s = r.stages_json();

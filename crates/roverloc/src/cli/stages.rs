@@ -244,8 +244,8 @@ fn mean(v: &[f64]) -> Option<f64> {
 /// An unreadable data set or rig, invalid options, an output folder that cannot be written.
 /// Failing stations are not errors (see [`Completion`]).
 pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
-    let ds = Dataset::open(&m.dataset)
-        .with_context(|| format!("data set {}", m.dataset.display()))?;
+    let ds =
+        Dataset::open(&m.dataset).with_context(|| format!("data set {}", m.dataset.display()))?;
     if m.localize.anchor == Anchor::Truth && ds.truth.is_empty() {
         bail!(
             "{}: [localize] anchor = \"truth\" but the data set {} has no truth",
@@ -297,7 +297,8 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
                 let msg = format!("traverse: localize failed: {e:#}");
                 tracing::warn!("{msg}");
                 warnings.push(msg);
-                failed.push(json!({"station": null, "stage": "localize", "error": format!("{e:#}")}));
+                failed
+                    .push(json!({"station": null, "stage": "localize", "error": format!("{e:#}")}));
                 completion = Completion::Nothing("localization failed".into());
             }
         }
