@@ -412,11 +412,17 @@ pub fn station_features(
         .images
         .par_iter()
         .map(|im| {
-            let (img, _) =
-                roverloc_image::io::read_gray(&im.path).map_err(|e| NavError::Image {
+            let (img, _) = roverloc_image::io::read_gray(&im.path).map_err(|e| {
+                // The reader's message may already start with the path.
+                let what = e.to_string();
+                let prefix = format!("{}: ", im.path.display());
+                NavError::Image {
                     path: im.path.clone(),
-                    what: e.to_string(),
-                })?;
+                    what: what
+                        .strip_prefix(&prefix)
+                        .map_or(what.clone(), String::from),
+                }
+            })?;
             let (w, h) = im.camera.image_size();
             if img.size() != (w, h) {
                 return Err(NavError::Image {

@@ -94,9 +94,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 "{:<10} {:>8} {:>5} {:>8} {:>7} {:>9.2}",
                 name,
                 v["status"].as_str().unwrap_or(""),
-                v["ran"],
-                v["skipped"],
-                v["failed"],
+                v["ran"].as_u64().unwrap_or(0),
+                v["skipped"].as_u64().unwrap_or(0),
+                v["failed"].as_u64().unwrap_or(0),
                 v["seconds"].as_f64().unwrap_or(f64::NAN)
             );
         }
