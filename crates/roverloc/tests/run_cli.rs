@@ -66,12 +66,15 @@ fn counts(s: &Value, stage: &str) -> (u64, u64, u64) {
 }
 
 /// The parts of a summary that are results: without stage bookkeeping and measured times
-/// (`timings_s`, `time_*_s` of the legs).
+/// (`timings_s`, `seconds_per_station`, `time_*_s` of the legs).
 fn results(s: &Value) -> Value {
     fn strip(v: &mut Value) {
         match v {
             Value::Object(o) => {
-                o.retain(|k, _| k != "stages" && k != "timings_s" && !k.starts_with("time_"));
+                o.retain(|k, _| {
+                    !["stages", "timings_s", "seconds_per_station"].contains(&k.as_str())
+                        && !k.starts_with("time_")
+                });
                 o.values_mut().for_each(strip);
             }
             Value::Array(a) => a.iter_mut().for_each(strip),
@@ -93,25 +96,32 @@ fn write_mission(dir: &Path, extra: &str) -> PathBuf {
     p
 }
 
-/// Simulates the tiny data set through the demo (checking the demo's per-stage summary).
-fn demo_dataset(dir: &Path) -> PathBuf {
-    let o = bin()
-        .args([
-            "demo",
-            "--stations",
-            "4",
-            "--image-px",
-            "256",
-            "--yaw-deg",
-            "-20,20",
-            "--json",
-            "--out",
-        ])
-        .arg(dir)
-        .output()
-        .unwrap();
+fn demo(dir: &Path, resume: bool) -> Value {
+    let mut c = bin();
+    c.args([
+        "demo",
+        "--stations",
+        "4",
+        "--image-px",
+        "256",
+        "--yaw-deg",
+        "-20,20",
+        "--json",
+        "--out",
+    ])
+    .arg(dir);
+    if resume {
+        c.arg("--resume");
+    }
+    let o = c.output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let s: Value = serde_json::from_slice(&o.stdout).unwrap();
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// Simulates the tiny data set through the demo (checking the demo's per-stage summary and
+/// its `--resume`).
+fn demo_dataset(dir: &Path) -> PathBuf {
+    let s = demo(dir, false);
     assert_eq!(counts(&s, "adjust"), (4, 0, 0));
     assert_eq!(counts(&s, "localize"), (1, 0, 0));
     for k in ["adjust", "localize", "simulate"] {
@@ -132,6 +142,11 @@ fn demo_dataset(dir: &Path) -> PathBuf {
     assert!(s["relative_localization_error_pct"]["wtls"].is_number());
     assert_eq!(s["legs"].as_array().unwrap().len(), 3);
     assert!(dir.join("stations/003/station.cbor").is_file());
+    // The data set is rendered again, bit for bit: with --resume every stage is skipped.
+    let again = demo(dir, true);
+    assert_eq!(counts(&again, "adjust"), (0, 4, 0));
+    assert_eq!(counts(&again, "localize"), (0, 1, 0));
+    assert_eq!(results(&again), results(&s));
     dir.join("dataset")
 }
 
