@@ -315,6 +315,9 @@ impl Runner {
             tracing::info!("{} {}: inputs unchanged, skipped", unit.stage, unit.label);
             Outcome::Skipped
         } else {
+            if let Some(b) = &self.bar {
+                b.set_message(format!("{} …", unit.label));
+            }
             Self::clear(unit);
             match f().and_then(|outputs| Self::write(unit, outputs, t0)) {
                 Ok(()) => Outcome::Ran,
