@@ -188,7 +188,14 @@ fn run_resumes_reruns_what_changed_and_survives_bad_stations() {
     assert_eq!(counts(&third, "localize"), (1, 0, 0));
     assert_eq!(results(&third), results(&first));
 
-    // An option changes: everything reruns.
+    // A localization option changes: only the traverse reruns.
+    let config = write_mission(&clean, "[pipeline]\nno_telemetry_guidance = true\n");
+    let (code, guided) = run(&config);
+    assert_eq!(code, Some(0));
+    assert_eq!(counts(&guided, "adjust"), (0, 4, 0));
+    assert_eq!(counts(&guided, "localize"), (1, 0, 0));
+
+    // An adjustment option changes: everything reruns.
     let config = write_mission(&clean, "[pipeline]\npixel_sigma_px = 0.25\n");
     let (code, fourth) = run(&config);
     assert_eq!(code, Some(0));

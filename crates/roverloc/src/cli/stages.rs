@@ -7,7 +7,7 @@
 //!   adjust`, with the seed-002 errors when the data set has truth), `tie_points.csv`,
 //!   `station.cbor` ([`StationProducts`]: station points with covariances and descriptors, the
 //!   Navcam block's rotation covariance, the adjusted poses — all localization needs).
-//!   Fingerprint: the `[pipeline]` options, the rig file, `station.toml`, every image of the
+//!   Fingerprint: the `[pipeline]` options but `no_telemetry_guidance`, the rig file, `station.toml`, every image of the
 //!   station, the truth file when present.
 //! - **localize** (one unit, outputs in `OUT/`): `localization.json` (the JSON of `roverloc
 //!   localize`, with `evaluation` when every station has truth), `trajectory_wtls.tum`,
@@ -114,8 +114,16 @@ fn adjust_unit(
 ) -> Result<(Unit, Station)> {
     let st = ds.station(k)?;
     st.check_images()?;
+    // The options the adjustment uses (`no_telemetry_guidance` only concerns localize).
+    let p = &m.pipeline;
+    let options = json!({
+        "joint_sigma_deg": p.joint_sigma_deg,
+        "pixel_sigma_px": p.pixel_sigma_px,
+        "max_features": p.max_features,
+        "ties_per_link": p.ties_per_link,
+    });
     let mut f = Fingerprint::new("adjust", ADJUST_VERSION)
-        .json("pipeline", &m.pipeline)?
+        .json("pipeline", &options)?
         .file("rig", &ds.root.join(&ds.manifest.rig))?
         .file("station", &st.file)?;
     for p in &st.navcam_pairs {
