@@ -6,6 +6,9 @@
 //! | module | what |
 //! |---|---|
 //! | [`dem`] | [`dem::Dem`]: elevations (+ optional σ) on north-up square cells, NaN holes, bilinear sampling |
+//! | [`gridding`] | points with covariances → DEM + σ: weighted mean, median, kriging; hole filling |
+//! | [`variogram`] | empirical semivariogram, spherical / exponential fit by weighted least squares |
+//! | [`kriging`] | local-neighbourhood ordinary kriging with measurement error, kriging σ |
 //! | [`io::geotiff`] | float32 GeoTIFF read/write with georeference and no-data |
 //! | [`hillshade`] | shaded-relief map image with overlays, PNG bytes |
 //! | [`settle`] | attitude from the DEM: seed 002's four-corner model, rocker-bogie settling, clearance, σ |
@@ -20,7 +23,10 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod dem;
+pub mod gridding;
 pub mod hillshade;
 pub mod io;
+pub mod kriging;
 pub mod settle;
 pub mod sites;
+pub mod variogram;
