@@ -6,6 +6,7 @@
 //! | [`station_ties`] | tie points of one station: SIFT, geometric check at the telemetry poses, tracks, forward intersection with covariance, the seed's selection rule | seed 002 §3–5 |
 //! | [`block_adjustment`] | multiview block adjustment with joint-angle pseudo-observations; Classical-TR and BA+Geometry on the same tie points | seed 002 eqs. 8–15 |
 //! | [`station_localization`] | 3D–3D matches between stations, RANSAC, WTLS similarity with covariance, chaining, NEES | seed 000 |
+//! | [`terrain`] | station DEM (+σ) and orthoimage: rectification, SGM, points with covariance, gridding; errors per range band | seed 002 (dense matching → forward intersection → DEM/DOM) |
 //! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth | — |
 //!
 //! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
@@ -39,6 +40,7 @@ pub mod camera_model;
 pub mod pipeline;
 pub mod station_localization;
 pub mod station_ties;
+pub mod terrain;
 
 use std::path::PathBuf;
 

@@ -233,9 +233,11 @@ pub struct GridStats {
 }
 
 /// Per-cell aggregate of the weighted mean (the kriging data).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct CellMean {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellMean {
+    /// Elevation, metres.
     pub h: f64,
+    /// Its variance, m².
     pub var: f64,
 }
 

@@ -242,7 +242,7 @@ pub fn fit_grid_variogram(
 ///
 /// # Errors
 /// [`KrigingError`].
-pub(crate) fn krige_grid(
+pub fn krige_grid(
     data: &[Option<CellMean>],
     rows: usize,
     cols: usize,
