@@ -207,7 +207,7 @@ pub struct TerrainTimings {
     pub gridding: f64,
     /// Orthoimage.
     pub dom: f64,
-    /// Wall time.
+    /// Wall time (cloud + gridding + DOM).
     pub total: f64,
 }
 
@@ -248,6 +248,7 @@ pub struct StationTerrain {
 }
 
 /// What the DOM needs of a matched pair.
+#[derive(Debug, Clone)]
 struct PairView {
     rect: Rectification,
     /// Rectified left frame → world.
@@ -298,7 +299,33 @@ fn check_options(opts: &TerrainOptions) -> Result<(), TerrainError> {
     Ok(())
 }
 
-/// Builds the terrain of one station (module docs).
+/// The merged points of a station's pairs and what the orthoimage needs (steps 1–4 of the
+/// module docs); [`terrain_from_cloud`] grids it, several times if wanted (one per method).
+#[derive(Debug, Clone)]
+pub struct StationCloud {
+    /// Station number.
+    pub station: usize,
+    /// The points with covariance, world frame.
+    pub points: Vec<GridPoint>,
+    /// The same points for export, with [`TerrainOptions::keep_points`].
+    pub export: Vec<TerrainPoint>,
+    /// The DEM grid.
+    pub grid: GridSpec,
+    /// Per pair.
+    pub pairs: Vec<PairTerrain>,
+    /// `T_world_rover` used.
+    pub T_world_rover: Se3,
+    /// Whether block-adjusted poses were used.
+    pub adjusted_poses: bool,
+    /// Seconds of the stages so far.
+    pub timings: TerrainTimings,
+    /// Warnings (skipped pairs).
+    pub warnings: Vec<String>,
+    views: Vec<PairView>,
+}
+
+/// Builds the terrain of one station (module docs): [`station_cloud`] then
+/// [`terrain_from_cloud`] with `opts.grid`.
 ///
 /// `adjustment` is the station's block adjustment ([`crate::pipeline::StationResult`]'s);
 /// without it the telemetry poses are used.
@@ -311,6 +338,20 @@ pub fn station_terrain(
     adjustment: Option<&Adjustment>,
     opts: &TerrainOptions,
 ) -> Result<StationTerrain, TerrainError> {
+    let cloud = station_cloud(station, rig, adjustment, opts)?;
+    terrain_from_cloud(&cloud, &opts.grid)
+}
+
+/// Steps 1–4 of the module docs: the merged points of a station.
+///
+/// # Errors
+/// [`TerrainError`] (also [`TerrainError::NoPoints`] when no pair gave a point in the grid).
+pub fn station_cloud(
+    station: &Station,
+    rig: &RoverModel,
+    adjustment: Option<&Adjustment>,
+    opts: &TerrainOptions,
+) -> Result<StationCloud, TerrainError> {
     let t0 = Instant::now();
     check_options(opts)?;
     let setup = StationSetup::new(station, rig)?;
@@ -517,25 +558,50 @@ pub fn station_terrain(
             why: why.join("; "),
         });
     }
-    let tg = Instant::now();
-    let (dem, gstats) = grid_points(&all_points, &grid, &opts.grid)?;
-    timings.gridding = tg.elapsed().as_secs_f64();
-    let td = Instant::now();
-    let dom = orthoimage(&dem, &views);
-    timings.dom = td.elapsed().as_secs_f64();
     timings.total = t0.elapsed().as_secs_f64();
-    Ok(StationTerrain {
+    Ok(StationCloud {
         station: station.index,
-        dem,
-        dom,
-        grid: gstats,
-        point_count: all_points.len(),
+        points: all_points,
+        export,
+        grid,
         pairs: stats,
-        points: export,
         T_world_rover,
         adjusted_poses: adjusted.is_some(),
         timings,
         warnings,
+        views,
+    })
+}
+
+/// Step 5–6 of the module docs: grids a station's cloud and makes its orthoimage. The
+/// timings are the cloud's plus gridding and DOM.
+///
+/// # Errors
+/// [`TerrainError::Grid`].
+pub fn terrain_from_cloud(
+    cloud: &StationCloud,
+    grid: &GridOptions,
+) -> Result<StationTerrain, TerrainError> {
+    let mut timings = cloud.timings.clone();
+    let tg = Instant::now();
+    let (dem, gstats) = grid_points(&cloud.points, &cloud.grid, grid)?;
+    timings.gridding = tg.elapsed().as_secs_f64();
+    let td = Instant::now();
+    let dom = orthoimage(&dem, &cloud.views);
+    timings.dom = td.elapsed().as_secs_f64();
+    timings.total += timings.gridding + timings.dom;
+    Ok(StationTerrain {
+        station: cloud.station,
+        dem,
+        dom,
+        grid: gstats,
+        point_count: cloud.points.len(),
+        pairs: cloud.pairs.clone(),
+        points: cloud.export.clone(),
+        T_world_rover: cloud.T_world_rover,
+        adjusted_poses: cloud.adjusted_poses,
+        timings,
+        warnings: cloud.warnings.clone(),
     })
 }
 

@@ -40,6 +40,7 @@ use clap::{Parser, Subcommand};
 ///   roverloc stereo left.png right.png --max-disp 64 --out disp.pfm --json
 ///   roverloc ba problem-49-7776-pre.txt.bz2 --out solved.txt --loss huber --json
 ///   roverloc camera project --model NLB_xxx.LBL --points points.csv --out pixels.csv
+///   roverloc terrain sim-data/stations/000 --out terrain-000 --json  # station DEM/DOM
 ///   roverloc predict --dem dem.tif --from 0.5,-1.2,30 --out sites/ --json
 #[derive(Parser, Debug)]
 #[command(name = "roverloc", version, about, long_about = None, verbatim_doc_comment)]
@@ -77,6 +78,8 @@ enum Command {
     Adjust(cli::adjust::AdjustArgs),
     /// Station-to-station localization (seed 000) over two or more stations, chained.
     Localize(cli::localize::LocalizeArgs),
+    /// Terrain products of a station: DEM + σ (GeoTIFF), orthoimage, hillshade, point cloud.
+    Terrain(cli::terrain::TerrainArgs),
     /// Benchmarks that reproduce the seeds' experiments.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -94,6 +97,8 @@ enum BenchCommand {
     Stereo(cli::bench_stereo::BenchStereoArgs),
     /// The station pipeline (adjustment and localization) on several simulated traverses.
     Stations(cli::bench_stations::BenchStationsArgs),
+    /// Station DEMs on a simulated traverse: elevation error per range band for every gridding method.
+    Terrain(cli::bench_terrain::BenchTerrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -122,6 +127,8 @@ fn main() -> ExitCode {
         Command::Adjust(args) => cli::adjust::run(args),
         Command::Localize(args) => cli::localize::run(args),
         Command::Bench(BenchCommand::Stations(args)) => cli::bench_stations::run(args),
+        Command::Terrain(args) => cli::terrain::run(args),
+        Command::Bench(BenchCommand::Terrain(args)) => cli::bench_terrain::run(args),
     };
     match result {
         Ok(code) => code,
