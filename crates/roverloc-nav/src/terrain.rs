@@ -17,15 +17,17 @@
 //!    [`TerrainOptions::T_world_rover`] overrides it.
 //! 2. Rectification for any camera model (Fusiello et al. 2000,
 //!    `roverloc_image::rectify`): the Navcams (pinhole + distortion) and the fisheye Hazcam
-//!    are both remapped to a common ideal pinhole (bicubic).
+//!    are both remapped to a common ideal pinhole (bicubic). The Hazcam is optional and off
+//!    by default ([`TerrainOptions::include_hazcam`] says why).
 //! 3. Semi-global matching (`roverloc_image::sgm`, census, 8 paths, LR check, σ per pixel),
 //!    the search range from [`TerrainOptions::min_depth_m`].
 //! 4. Disparity → points in the rectified left frame with their first-order covariance
 //!    (`roverloc_image::disparity_points`), rotated and translated into the world:
 //!    `p_w = T_world_rover · T_rover_cam · R_rect_lᵀ · p_rect`, `Σ_w = R Σ Rᵀ`. With the
-//!    adjustment's pose covariance of the pair (right tangent of `T_cam_rover`,
-//!    `δp_rover = −ρ + [p_rover]× φ`), the induced variance of `h` is carried as the points'
-//!    correlated part ([`GridPoint::common_var_h`]), which cell averaging does not reduce.
+//!    pose covariance of the pair's left camera (right tangent of `T_cam_rover`,
+//!    `δp_rover = −ρ + [p_rover]× φ`; the adjustment's, or the mast chain's from the
+//!    joint-angle σ for telemetry poses), the induced variance of `h` is carried as the
+//!    points' correlated part ([`GridPoint::common_var_h`]), which averaging does not reduce.
 //! 5. All pairs are merged and gridded ([`roverloc_terrain::gridding`]) on a square of
 //!    half-width [`TerrainOptions::half_size_m`] around the rover, cell edges on multiples
 //!    of the cell size; points farther than [`TerrainOptions::max_range_m`] from the rover
@@ -69,7 +71,7 @@ use roverloc_terrain::dem::Dem;
 use roverloc_terrain::gridding::{GridError, GridOptions, GridPoint, GridSpec, GridStats, grid_points};
 
 use crate::NavError;
-use crate::block_adjustment::Adjustment;
+use crate::block_adjustment::{AdjustOptions, Adjustment, chain_prior_covariance};
 use crate::station_ties::StationSetup;
 
 /// Options of [`station_terrain`].
@@ -91,7 +93,11 @@ pub struct TerrainOptions {
     pub sigma_row_px: f64,
     /// Pairs whose valid-disparity fraction is below this are skipped (textureless).
     pub min_density: f64,
-    /// Match the Hazcam pair too (rectified to a pinhole).
+    /// Match the Hazcam pair too (rectified to a pinhole). Off by default: on the simulated
+    /// 512-px rig its `f·B` is 10× smaller than the Navcams' (16.5 vs 159 px·m) and its
+    /// near-field images carry little texture, so SGM's mismatches there dominate the DEM
+    /// error (measured: 0.49 m MAE at 1–2 m from the Hazcam alone, 16 mm from one Navcam
+    /// pair at telemetry poses; `roverloc terrain --pairs hazcam`).
     pub include_hazcam: bool,
     /// Carry the adjustment's pose covariance into σ (module docs, step 4).
     pub pose_covariance: bool,
@@ -99,6 +105,11 @@ pub struct TerrainOptions {
     pub T_world_rover: Option<Se3>,
     /// Keep the merged points (grey, world) for export.
     pub keep_points: bool,
+    /// Use only the pairs of these names (`navcam-<index>`, `hazcam`); `None`: all.
+    pub only_pairs: Option<Vec<String>>,
+    /// Joint-angle and mast precision, for the pose covariance of the telemetry poses
+    /// ([`crate::block_adjustment::chain_prior_covariance`]) when no adjustment is given.
+    pub adjust: AdjustOptions,
 }
 
 impl Default for TerrainOptions {
@@ -112,10 +123,12 @@ impl Default for TerrainOptions {
             min_depth_m: 1.0,
             sigma_row_px: 0.1,
             min_density: 0.02,
-            include_hazcam: true,
+            include_hazcam: false,
             pose_covariance: true,
             T_world_rover: None,
             keep_points: false,
+            only_pairs: None,
+            adjust: AdjustOptions::default(),
         }
     }
 }
@@ -357,14 +370,27 @@ pub fn station_cloud(
     let setup = StationSetup::new(station, rig)?;
     let n_images = setup.images.len();
     let adjusted = adjustment.filter(|a| a.T_rover_cam.len() == n_images);
-    let T_rover_cam = |i: usize| match adjusted {
+    // The Hazcam's adjusted pose only when it entered the adjustment.
+    let from_adjustment =
+        |i: usize| adjusted.filter(|a| setup.images[i].pair.is_some() || a.hazcam_used);
+    let T_rover_cam = |i: usize| match from_adjustment(i) {
         Some(a) => a.T_rover_cam[i],
         None => setup.images[i].T_rover_cam,
     };
     let pose_cov = |i: usize| {
-        adjusted
-            .filter(|_| opts.pose_covariance)
-            .and_then(|a| a.pose_covariance.get(i).copied().flatten())
+        if !opts.pose_covariance {
+            return None;
+        }
+        match (from_adjustment(i), setup.images[i].pair) {
+            (Some(a), _) => a.pose_covariance.get(i).copied().flatten(),
+            (None, Some(k)) => chain_prior_covariance(
+                rig,
+                &station.navcam_pairs[k].joint_angles_rad,
+                &opts.adjust,
+            )
+            .ok(),
+            (None, None) => None,
+        }
     };
     let T_world_rover = opts.T_world_rover.unwrap_or(station.telemetry.T_world_rover);
     let rover_xy = [T_world_rover.translation.x, T_world_rover.translation.y];
@@ -378,6 +404,15 @@ pub fn station_cloud(
         .collect();
     if opts.include_hazcam && setup.has_hazcam {
         pairs.push(("hazcam".into(), 2 * setup.navcam_pairs));
+    }
+    if let Some(only) = &opts.only_pairs {
+        pairs.retain(|(name, _)| only.contains(name));
+        if pairs.is_empty() {
+            return Err(TerrainError::BadOption {
+                name: "only_pairs",
+                what: format!("none of {only:?} is a pair of station {}", station.index),
+            });
+        }
     }
     let mut timings = TerrainTimings::default();
     let mut stats = vec![];

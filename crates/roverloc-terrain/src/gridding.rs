@@ -23,7 +23,8 @@
 //!   median's efficiency factor `√(π/2)`.
 //! - [`GridMethod::Kriging`]: the weighted means of the cells are the data of ordinary
 //!   kriging with a fitted variogram ([`crate::variogram`], [`crate::kriging`]); the kriging
-//!   variance is σ² and cells without points within the kriging neighbourhood stay holes.
+//!   variance (plus the kriging-weighted correlated variance of the data) is σ², and cells
+//!   without points within the kriging neighbourhood stay holes.
 //!
 //! Optional small-hole filling ([`GridOptions::fill_radius_cells`]): a hole with valid cells
 //! in all four quadrants within the radius gets their inverse-distance weighted mean, σ
@@ -237,8 +238,10 @@ pub struct GridStats {
 pub struct CellMean {
     /// Elevation, metres.
     pub h: f64,
-    /// Its variance, m².
+    /// Its variance from errors independent between cells, m².
     pub var: f64,
+    /// Its variance from errors shared with the neighbouring cells (camera poses), m².
+    pub common_var: f64,
 }
 
 /// Grids `points` on `grid` (module docs).
@@ -313,30 +316,31 @@ pub fn grid_points(
     }
     let method = opts.method;
     let min_points = opts.min_points;
-    let cells: Vec<(f32, f32)> = (0..n_cells)
+    // (h, independent variance, correlated variance) per cell.
+    let cells: Vec<(f64, f64, f64)> = (0..n_cells)
         .into_par_iter()
         .map(|k| {
             let idx = &order[start[k] as usize..start[k + 1] as usize];
             if idx.len() < min_points {
-                return (f32::NAN, f32::NAN);
+                return (f64::NAN, f64::NAN, f64::NAN);
             }
-            let (h, s) = match method {
+            match method {
                 GridMethod::Median => cell_median(points, idx),
                 _ => cell_weighted_mean(points, idx),
-            };
-            (h as f32, s as f32)
+            }
         })
         .collect();
-    let mut elevation: Vec<f32> = cells.iter().map(|c| c.0).collect();
-    let mut sigma: Vec<f32> = cells.iter().map(|c| c.1).collect();
+    let mut elevation: Vec<f32> = cells.iter().map(|c| c.0 as f32).collect();
+    let mut sigma: Vec<f32> = cells.iter().map(|c| (c.1 + c.2).sqrt() as f32).collect();
     stats.cells_measured = elevation.iter().filter(|h| !h.is_nan()).count();
     if method == GridMethod::Kriging {
         let data: Vec<Option<CellMean>> = cells
             .iter()
-            .map(|&(h, s)| {
-                (!h.is_nan()).then(|| CellMean {
-                    h: f64::from(h),
-                    var: f64::from(s) * f64::from(s),
+            .map(|&(h, var, common_var)| {
+                (!h.is_nan()).then_some(CellMean {
+                    h,
+                    var,
+                    common_var,
                 })
             })
             .collect();
@@ -361,8 +365,9 @@ pub fn grid_points(
     Ok((dem, stats))
 }
 
-/// Weighted mean and σ of one cell's points (module docs).
-fn cell_weighted_mean(points: &[GridPoint], idx: &[u32]) -> (f64, f64) {
+/// Weighted mean of one cell's points and its independent and correlated variances (module
+/// docs).
+fn cell_weighted_mean(points: &[GridPoint], idx: &[u32]) -> (f64, f64, f64) {
     let (mut sw, mut swh, mut swc) = (0.0, 0.0, 0.0);
     for &i in idx {
         let p = &points[i as usize];
@@ -384,11 +389,11 @@ fn cell_weighted_mean(points: &[GridPoint], idx: &[u32]) -> (f64, f64) {
             .sum();
         var *= (chi2 / (n - 1) as f64).max(1.0);
     }
-    (h, (var + swc / sw).sqrt())
+    (h, var, swc / sw)
 }
 
-/// Median and σ of one cell's points (module docs).
-fn cell_median(points: &[GridPoint], idx: &[u32]) -> (f64, f64) {
+/// Median of one cell's points and its independent and correlated variances (module docs).
+fn cell_median(points: &[GridPoint], idx: &[u32]) -> (f64, f64, f64) {
     let mut h: Vec<f64> = idx.iter().map(|&i| -points[i as usize].p_world.z).collect();
     let med = median(&mut h);
     let (mut sw, mut swc) = (0.0, 0.0);
@@ -405,8 +410,7 @@ fn cell_median(points: &[GridPoint], idx: &[u32]) -> (f64, f64) {
         let s = 1.4826 * median(&mut dev);
         var = var.max(s * s / n);
     }
-    let var = var * std::f64::consts::FRAC_PI_2;
-    (med, (var + swc / sw).sqrt())
+    (med, var * std::f64::consts::FRAC_PI_2, swc / sw)
 }
 
 /// Median of a non-empty slice (mean of the two middle values for an even count).

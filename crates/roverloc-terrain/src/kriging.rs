@@ -15,7 +15,9 @@
 //! `C(h) = c (1 − ρ(h))` for `h > 0`, `C(0) = c₀ˢ + c`, where `c₀ˢ` is the part of the fitted
 //! nugget that is not measurement error (`max(0, c₀ − median v_i)`):
 //! `[A 1; 1ᵀ 0] [λ; μ] = [b; 1]`, `A_ij = C(|x_i − x_j|) + δ_ij v_i`, `b_i = C(|x_i − x₀|)`;
-//! the estimate is `Σ λ_i z_i`, its variance `C(0) − λᵀb − μ`. `A` is symmetric positive
+//! the estimate is `Σ λ_i z_i`, its variance `C(0) − λᵀb − μ`, plus `Σ λ_i c_i` for the data's
+//! correlated error variances `c_i` (camera poses shared by neighbouring cells, which the
+//! kriging system treats as independent and would otherwise average away). `A` is symmetric positive
 //! definite, so the system is solved through its Cholesky factor: `A x = b`, `A y = 1`,
 //! `μ = (1ᵀx − 1)/(1ᵀy)`, `λ = x − μ y`. The neighbourhood is the `neighbours` nearest data
 //! cells within `radius_cells` (offsets pre-sorted by distance, so no search tree is
@@ -118,10 +120,26 @@ fn check(opts: &KrigingOptions) -> Result<(), KrigingError> {
     Ok(())
 }
 
-/// One ordinary-kriging estimate from data `(x, y, z, v)` at `(x0, y0)`: `(estimate,
-/// variance)`, `None` for a singular system. `nugget_signal` is `c₀ˢ` (module docs).
+/// One datum of [`ordinary_kriging`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Datum {
+    /// Plan position x, metres.
+    pub x: f64,
+    /// Plan position y, metres.
+    pub y: f64,
+    /// Value.
+    pub z: f64,
+    /// Independent measurement-error variance.
+    pub var: f64,
+    /// Error variance shared by all the data (fully correlated), added to the estimate's
+    /// variance with the kriging weights.
+    pub common_var: f64,
+}
+
+/// One ordinary-kriging estimate from `data` at `(x0, y0)`: `(estimate, variance)`, `None`
+/// for a singular system. `nugget_signal` is `c₀ˢ` (module docs).
 pub fn ordinary_kriging(
-    data: &[(f64, f64, f64, f64)],
+    data: &[Datum],
     x0: f64,
     y0: f64,
     model: &VariogramModel,
@@ -142,15 +160,15 @@ pub fn ordinary_kriging(
     let mut a = [0.0f64; MAX_NEIGHBOURS * MAX_NEIGHBOURS];
     let mut b = [0.0f64; MAX_NEIGHBOURS];
     for i in 0..n {
-        let (xi, yi, _, vi) = data[i];
+        let di = &data[i];
         for j in 0..i {
-            let (xj, yj, _, _) = data[j];
-            let c = cov(((xi - xj).powi(2) + (yi - yj).powi(2)).sqrt());
+            let dj = &data[j];
+            let c = cov(((di.x - dj.x).powi(2) + (di.y - dj.y).powi(2)).sqrt());
             a[i * n + j] = c;
             a[j * n + i] = c;
         }
-        a[i * n + i] = c00 + vi;
-        b[i] = cov(((xi - x0).powi(2) + (yi - y0).powi(2)).sqrt());
+        a[i * n + i] = c00 + di.var;
+        b[i] = cov(((di.x - x0).powi(2) + (di.y - y0).powi(2)).sqrt());
     }
     let rhs_b = b;
     if !cholesky_in_place(&mut a[..n * n], n) {
@@ -165,13 +183,14 @@ pub fn ordinary_kriging(
         return None;
     }
     let mu = (sx - 1.0) / sy;
-    let (mut est, mut lb) = (0.0, 0.0);
+    let (mut est, mut lb, mut common) = (0.0, 0.0, 0.0);
     for i in 0..n {
         let l = x[i] - mu * y[i];
-        est += l * data[i].2;
+        est += l * data[i].z;
         lb += l * rhs_b[i];
+        common += l * data[i].common_var;
     }
-    let var = (c00 - lb - mu).max(0.0);
+    let var = (c00 - lb - mu).max(0.0) + common.max(0.0);
     (est.is_finite() && var.is_finite()).then_some((est, var))
 }
 
@@ -272,7 +291,7 @@ pub fn krige_grid(
         .into_par_iter()
         .map(|k| {
             let (r, c) = ((k / cols) as isize, (k % cols) as isize);
-            let mut nb = [(0.0, 0.0, 0.0, 0.0); MAX_NEIGHBOURS];
+            let mut nb = [Datum::default(); MAX_NEIGHBOURS];
             let mut n = 0;
             let mut quadrant = [false; 4];
             for &(dr, dc) in &offsets {
@@ -292,9 +311,19 @@ pub fn krige_grid(
                     };
                     quadrant[q] = true;
                 }
-                let v = if opts.measurement_error { d.var } else { 0.0 };
+                let (var, common_var) = if opts.measurement_error {
+                    (d.var, d.common_var)
+                } else {
+                    (0.0, 0.0)
+                };
                 // Local plan coordinates: x north (−row), y east (col), metres.
-                nb[n] = (-(dr as f64) * cell, dc as f64 * cell, d.h, v);
+                nb[n] = Datum {
+                    x: -(dr as f64) * cell,
+                    y: dc as f64 * cell,
+                    z: d.h,
+                    var,
+                    common_var,
+                };
                 n += 1;
                 if n == opts.neighbours {
                     break;
@@ -335,19 +364,35 @@ mod tests {
 
     #[test]
     fn exact_at_data_points_and_unbiased_weights() {
+        let d = |x, y, z| Datum {
+            x,
+            y,
+            z,
+            ..Datum::default()
+        };
         let data = [
-            (0.0, 0.0, 1.0, 0.0),
-            (0.05, 0.0, 1.2, 0.0),
-            (0.0, 0.04, 0.9, 0.0),
-            (-0.03, -0.02, 1.1, 0.0),
+            d(0.0, 0.0, 1.0),
+            d(0.05, 0.0, 1.2),
+            d(0.0, 0.04, 0.9),
+            d(-0.03, -0.02, 1.1),
         ];
         for d in &data {
-            let (e, v) = ordinary_kriging(&data, d.0, d.1, &model(), 0.0).unwrap();
-            assert!((e - d.2).abs() < 1e-9, "{e} vs {}", d.2);
+            let (e, v) = ordinary_kriging(&data, d.x, d.y, &model(), 0.0).unwrap();
+            assert!((e - d.z).abs() < 1e-9, "{e} vs {}", d.z);
             assert!(v < 1e-12);
         }
+        // A common error adds its variance whatever the weights (they sum to 1).
+        let shared: Vec<_> = data
+            .iter()
+            .map(|d| Datum {
+                common_var: 4e-6,
+                ..*d
+            })
+            .collect();
+        let (_, v) = ordinary_kriging(&shared, 0.0, 0.0, &model(), 0.0).unwrap();
+        assert!((v - 4e-6).abs() < 1e-12);
         // A constant field is reproduced anywhere (weights sum to 1), variance > 0 away.
-        let flat: Vec<_> = data.iter().map(|d| (d.0, d.1, 2.5, 0.0)).collect();
+        let flat: Vec<_> = data.iter().map(|p| Datum { z: 2.5, ..*p }).collect();
         let (e, v) = ordinary_kriging(&flat, 0.02, 0.02, &model(), 0.0).unwrap();
         assert!((e - 2.5).abs() < 1e-12 && v > 0.0);
         // Far from all data the variance tends to the sill (plus the mean's uncertainty).
@@ -368,6 +413,7 @@ mod tests {
                 Some(CellMean {
                     h: f(k / cols, k % cols),
                     var: 0.0,
+                    common_var: 0.0,
                 })
             })
             .collect();
@@ -411,6 +457,7 @@ mod tests {
                 Some(CellMean {
                     h: f(k / cols, k % cols) + s * g,
                     var: s * s,
+                    common_var: 0.0,
                 })
             })
             .collect();

@@ -68,9 +68,9 @@ pub struct BenchTerrainArgs {
     /// DEM cell size, metres.
     #[arg(long, default_value_t = 0.02)]
     cell_m: f64,
-    /// Leave the Hazcam pair out of the DEM.
+    /// Match the Hazcam pair too (off by default, see `roverloc terrain --help`).
     #[arg(long)]
-    no_hazcam: bool,
+    hazcam: bool,
     #[command(flatten)]
     pipeline: PipelineArgs,
     /// Print the results as one JSON object.
@@ -183,8 +183,9 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
         let t_adjust = ta.elapsed().as_secs_f64();
         let topts = TerrainOptions {
             cell_m: args.cell_m,
-            include_hazcam: !args.no_hazcam,
+            include_hazcam: args.hazcam,
             T_world_rover: Some(tr.T_world_rover),
+            adjust: opts.adjust.clone(),
             ..TerrainOptions::default()
         };
         let cloud_adj = station_cloud(&st, &ds.rig, Some(&r.adjustment), &topts)?;
@@ -233,7 +234,7 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
         "image_px": args.image_px,
         "cell_m": args.cell_m,
         "navcam_yaw_deg": args.yaw_deg,
-        "hazcam": !args.no_hazcam,
+        "hazcam": args.hazcam,
         "truth": "roverloc-sim terrain in memory (the rendered surface), at every DEM cell centre; stations at their true T_world_rover",
         "pooled": pooled.iter().map(|(n, b)| (n.to_string(), bands_json(b))).collect::<serde_json::Map<String, Value>>(),
         "per_station": per_station,

@@ -88,12 +88,16 @@ pub struct TerrainArgs {
     /// Use the telemetry (mast-chain) camera poses instead of block-adjusting the station.
     #[arg(long)]
     telemetry: bool,
-    /// Leave the Hazcam pair out.
+    /// Match the Hazcam pair too (off by default: its short baseline and weak near-field
+    /// texture make its points far worse than the Navcams'; see roverloc_nav::terrain).
     #[arg(long)]
-    no_hazcam: bool,
+    hazcam: bool,
     /// Place the station at the data set's true rover pose (simulated data; evaluation).
     #[arg(long)]
     truth_pose: bool,
+    /// Use only these pairs (comma-separated: navcam-0, navcam-1, …, hazcam).
+    #[arg(long, value_delimiter = ',')]
+    pairs: Option<Vec<String>>,
     #[command(flatten)]
     pipeline: PipelineArgs,
     /// Print the summary as one JSON object on stdout.
@@ -300,10 +304,11 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
     let t0 = Instant::now();
     let input = load_station_dir(&args.station, args.rig.as_deref())?;
     let method = args.method.method();
+    let popts = args.pipeline.options()?;
     let adjustment = if args.telemetry {
         None
     } else {
-        let opts = args.pipeline.options()?;
+        let opts = popts.clone();
         Some(
             process_station(&input.station, &input.rig, &opts)
                 .with_context(|| format!("block adjustment of {}", args.station.display()))?,
@@ -325,9 +330,11 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
         cell_m: args.cell_m,
         half_size_m: args.half_size_m,
         max_range_m: args.half_size_m,
-        include_hazcam: !args.no_hazcam,
+        include_hazcam: args.hazcam,
         T_world_rover,
         keep_points: true,
+        only_pairs: args.pairs.clone(),
+        adjust: popts.adjust.clone(),
         grid: GridOptions {
             method,
             fill_radius_cells: args.fill_radius_cells,
