@@ -68,7 +68,9 @@ use roverloc_image::remap::{Interpolation, remap};
 use roverloc_image::sample::bilinear;
 use roverloc_image::sgm::{DisparityMap, PixelStatus, SgmError, SgmOptions, sgm};
 use roverloc_terrain::dem::Dem;
-use roverloc_terrain::gridding::{GridError, GridOptions, GridPoint, GridSpec, GridStats, grid_points};
+use roverloc_terrain::gridding::{
+    GridError, GridOptions, GridPoint, GridSpec, GridStats, grid_points,
+};
 
 use crate::NavError;
 use crate::block_adjustment::{AdjustOptions, Adjustment, chain_prior_covariance};
@@ -295,18 +297,25 @@ fn check_options(opts: &TerrainOptions) -> Result<(), TerrainError> {
         return bad("cell_m", format!("{} (need > 0)", opts.cell_m));
     }
     if !(opts.half_size_m.is_finite() && opts.half_size_m >= 4.0 * opts.cell_m) {
-        return bad("half_size_m", format!("{} (need ≥ 4 cells)", opts.half_size_m));
+        return bad(
+            "half_size_m",
+            format!("{} (need ≥ 4 cells)", opts.half_size_m),
+        );
     }
     if (opts.half_size_m / opts.cell_m).powi(2) * 4.0 > 1.0e8 {
         return bad(
             "half_size_m / cell_m",
-            format!("{} × {} m cells is over 10⁸ cells", 2.0 * opts.half_size_m, opts.cell_m),
+            format!(
+                "{} × {} m cells is over 10⁸ cells",
+                2.0 * opts.half_size_m,
+                opts.cell_m
+            ),
         );
     }
     if !(opts.min_depth_m.is_finite() && opts.min_depth_m > 0.0) {
         return bad("min_depth_m", format!("{} (need > 0)", opts.min_depth_m));
     }
-    if !(opts.max_range_m > 0.0) {
+    if opts.max_range_m.is_nan() || opts.max_range_m <= 0.0 {
         return bad("max_range_m", format!("{} (need > 0)", opts.max_range_m));
     }
     Ok(())
@@ -383,16 +392,16 @@ pub fn station_cloud(
         }
         match (from_adjustment(i), setup.images[i].pair) {
             (Some(a), _) => a.pose_covariance.get(i).copied().flatten(),
-            (None, Some(k)) => chain_prior_covariance(
-                rig,
-                &station.navcam_pairs[k].joint_angles_rad,
-                &opts.adjust,
-            )
-            .ok(),
+            (None, Some(k)) => {
+                chain_prior_covariance(rig, &station.navcam_pairs[k].joint_angles_rad, &opts.adjust)
+                    .ok()
+            }
             (None, None) => None,
         }
     };
-    let T_world_rover = opts.T_world_rover.unwrap_or(station.telemetry.T_world_rover);
+    let T_world_rover = opts
+        .T_world_rover
+        .unwrap_or(station.telemetry.T_world_rover);
     let rover_xy = [T_world_rover.translation.x, T_world_rover.translation.y];
     let grid = GridSpec::around(rover_xy[0], rover_xy[1], opts.half_size_m, opts.cell_m)?;
     // Pairs: (name, left image index).
@@ -432,12 +441,11 @@ pub fn station_cloud(
         let t1 = Instant::now();
         let (T_rl, T_rr) = (T_rover_cam(*il), T_rover_cam(*il + 1));
         let T_r_l = T_rr.inverse() * T_rl;
-        let rect = rectify(&im_l.camera, &im_r.camera, &T_r_l).map_err(|e| {
-            TerrainError::Rectify {
+        let rect =
+            rectify(&im_l.camera, &im_r.camera, &T_r_l).map_err(|e| TerrainError::Rectify {
                 pair: name.clone(),
                 what: e.to_string(),
-            }
-        })?;
+            })?;
         let (ml, mr) = rectification_maps(&im_l.camera, &im_r.camera, &rect);
         let (left, right) = rayon::join(
             || remap(&raw_l, &ml, Interpolation::Bicubic, 0.0),
@@ -539,8 +547,10 @@ pub fn station_cloud(
                 if let Some(c) = cov_pose {
                     let p_r = T_rover_rect.transform_point(&p.p_cam);
                     let mut J = nalgebra::Matrix3x6::<f64>::zeros();
-                    J.fixed_view_mut::<3, 3>(0, 0).copy_from(&-Matrix3::identity());
-                    J.fixed_view_mut::<3, 3>(0, 3).copy_from(&p_r.cross_matrix());
+                    J.fixed_view_mut::<3, 3>(0, 0)
+                        .copy_from(&-Matrix3::identity());
+                    J.fixed_view_mut::<3, 3>(0, 3)
+                        .copy_from(&p_r.cross_matrix());
                     let jz = R_world_rover.row(2) * J;
                     gp.common_var_h = (jz * c * jz.transpose())[(0, 0)].max(0.0);
                 }
@@ -752,12 +762,13 @@ pub fn terrain_errors(
                     a[b][2] += e.abs();
                     a[b][3] += e * e;
                     a[b][4] += e;
-                    if let Some(s) = sigma.map(|s| f64::from(s[r * cols + c])) {
-                        if s > 0.0 && s.is_finite() {
-                            a[b][5] += 1.0;
-                            a[b][6] += f64::from(u8::from(e.abs() < 2.0 * s));
-                            a[b][7] += (e / s).powi(2);
-                        }
+                    if let Some(s) = sigma.map(|s| f64::from(s[r * cols + c]))
+                        && s > 0.0
+                        && s.is_finite()
+                    {
+                        a[b][5] += 1.0;
+                        a[b][6] += f64::from(u8::from(e.abs() < 2.0 * s));
+                        a[b][7] += (e / s).powi(2);
                     }
                 }
             }
@@ -841,7 +852,11 @@ mod tests {
                     let n = Vector3::new(0.05, -0.02, 1.0);
                     let t = (0.6 - n.dot(&o)) / n.dot(&d);
                     let p = o + t * d;
-                    acc += if t > 0.0 { tex.value(p.x * 150.0, p.y * 150.0) } else { 0.0 };
+                    acc += if t > 0.0 {
+                        tex.value(p.x * 150.0, p.y * 150.0)
+                    } else {
+                        0.0
+                    };
                 }
                 out[(v * w + u) as usize] = (acc / 4.0 * 255.0).round().clamp(0.0, 255.0) as u8;
             }
@@ -892,7 +907,8 @@ mod tests {
     }
 
     fn tmp(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("roverloc-terrain-{name}-{}", std::process::id()));
+        let d =
+            std::env::temp_dir().join(format!("roverloc-terrain-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -910,9 +926,18 @@ mod tests {
         };
         let t = station_terrain(&st, &rig, None, &opts).unwrap();
         assert_eq!(t.pairs.len(), 2);
-        assert!(t.pairs.iter().all(|p| p.skipped.is_none() && p.density > 0.5));
+        assert!(
+            t.pairs
+                .iter()
+                .all(|p| p.skipped.is_none() && p.density > 0.5)
+        );
         assert_eq!(t.points.len(), t.point_count);
-        let errs = terrain_errors(&t.dem, &|x, y| Some(ground(x, y)), [0.0, 0.0], &[(1.5, 3.0), (3.0, 5.0)]);
+        let errs = terrain_errors(
+            &t.dem,
+            &|x, y| Some(ground(x, y)),
+            [0.0, 0.0],
+            &[(1.5, 3.0), (3.0, 5.0)],
+        );
         for e in &errs {
             assert!(e.cells > 500, "{e:?}");
             assert!(e.mae_m < 0.01, "{e:?}");
@@ -923,7 +948,12 @@ mod tests {
         // The DOM has grey values where the DEM has elevations, and only there.
         let seen = t.dom.iter().filter(|g| !g.is_nan()).count();
         assert!(seen as f64 > 0.8 * (t.dem.rows() * t.dem.cols() - t.dem.holes()) as f64);
-        assert!(t.dom.iter().zip(t.dem.elevation()).all(|(g, h)| g.is_nan() || !h.is_nan()));
+        assert!(
+            t.dom
+                .iter()
+                .zip(t.dem.elevation())
+                .all(|(g, h)| g.is_nan() || !h.is_nan())
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -960,7 +990,12 @@ mod tests {
         };
         let dem = Dem::from_fn(8, 8, g, |x, y| Some(ground(x, y) + 0.01)).unwrap();
         let dem = dem.with_sigma(vec![0.01; 64]).unwrap();
-        let e = terrain_errors(&dem, &|x, y| Some(ground(x, y)), [0.0, 0.0], &[(0.0, 1.0), (0.0, 10.0)]);
+        let e = terrain_errors(
+            &dem,
+            &|x, y| Some(ground(x, y)),
+            [0.0, 0.0],
+            &[(0.0, 1.0), (0.0, 10.0)],
+        );
         assert_eq!(e[1].cells, 64);
         assert!((e[1].mae_m - 0.01).abs() < 1e-6 && (e[1].bias_m - 0.01).abs() < 1e-6);
         assert!((e[1].rms_z - 1.0).abs() < 1e-3);

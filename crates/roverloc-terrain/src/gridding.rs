@@ -145,7 +145,7 @@ impl GridSpec {
         let r = (self.georef.north_edge - x) / self.georef.cell;
         let c = (y - self.georef.west_edge) / self.georef.cell;
         (r >= 0.0 && c >= 0.0 && r < self.rows as f64 && c < self.cols as f64)
-            .then(|| (r as usize, c as usize))
+            .then_some((r as usize, c as usize))
     }
 
     /// Centre `(x, y)` of cell `(r, c)`.
@@ -189,7 +189,9 @@ pub enum GridError {
     #[error("no points to grid")]
     Empty,
     /// No finite point falls inside the grid.
-    #[error("none of the {finite} finite points falls inside the grid ({skipped} non-finite skipped)")]
+    #[error(
+        "none of the {finite} finite points falls inside the grid ({skipped} non-finite skipped)"
+    )]
     NoOverlap {
         /// Finite points given.
         finite: usize,
@@ -336,13 +338,7 @@ pub fn grid_points(
     if method == GridMethod::Kriging {
         let data: Vec<Option<CellMean>> = cells
             .iter()
-            .map(|&(h, var, common_var)| {
-                (!h.is_nan()).then_some(CellMean {
-                    h,
-                    var,
-                    common_var,
-                })
-            })
+            .map(|&(h, var, common_var)| (!h.is_nan()).then_some(CellMean { h, var, common_var }))
             .collect();
         let k = krige_grid(&data, grid.rows, grid.cols, grid.georef.cell, &opts.kriging)?;
         elevation = k.elevation;
@@ -659,7 +655,10 @@ mod tests {
     fn bad_input_is_typed_and_non_finite_points_are_counted() {
         let grid = GridSpec::around(0.0, 0.0, 0.1, 0.02).unwrap();
         let opts = GridOptions::default();
-        assert_eq!(grid_points(&[], &grid, &opts).unwrap_err(), GridError::Empty);
+        assert_eq!(
+            grid_points(&[], &grid, &opts).unwrap_err(),
+            GridError::Empty
+        );
         let far = GridPoint::new(Vector3::new(100.0, 0.0, 0.0), iso(0.01));
         let nan = GridPoint::new(Vector3::new(f64::NAN, 0.0, 0.0), iso(0.01));
         assert_eq!(

@@ -107,8 +107,7 @@ fn check(opts: &KrigingOptions) -> Result<(), KrigingError> {
             what: format!("{} (need 1..={MAX_NEIGHBOURS})", opts.neighbours),
         });
     }
-    if opts.radius_cells == 0 || opts.min_neighbours == 0 || opts.min_neighbours > opts.neighbours
-    {
+    if opts.radius_cells == 0 || opts.min_neighbours == 0 || opts.min_neighbours > opts.neighbours {
         return Err(KrigingError::BadOption {
             name: "radius_cells / min_neighbours",
             what: format!(
@@ -151,11 +150,7 @@ pub fn ordinary_kriging(
     }
     let c00 = nugget_signal + model.sill;
     let cov = |h: f64| {
-        if h <= 1e-12 {
-            c00
-        } else {
-            model.covariance(h)
-        }
+        if h <= 1e-12 { c00 } else { model.covariance(h) }
     };
     let mut a = [0.0f64; MAX_NEIGHBOURS * MAX_NEIGHBOURS];
     let mut b = [0.0f64; MAX_NEIGHBOURS];
@@ -247,10 +242,7 @@ pub fn fit_grid_variogram(
     cell: f64,
     max_lag: usize,
 ) -> Result<VariogramModel, VariogramError> {
-    let values: Vec<f64> = data
-        .iter()
-        .map(|d| d.map_or(f64::NAN, |d| d.h))
-        .collect();
+    let values: Vec<f64> = data.iter().map(|d| d.map_or(f64::NAN, |d| d.h)).collect();
     let n = data.iter().filter(|d| d.is_some()).count().max(1);
     let stride = ((n as f64 / 200_000.0).sqrt().ceil() as usize).max(1);
     let bins = empirical_variogram(&values, rows, cols, cell, max_lag, stride);
@@ -330,8 +322,7 @@ pub fn krige_grid(
                 }
             }
             let has_own = data[k].is_some();
-            if n < opts.min_neighbours
-                || (!has_own && quadrant.iter().filter(|q| **q).count() < 3)
+            if n < opts.min_neighbours || (!has_own && quadrant.iter().filter(|q| **q).count() < 3)
             {
                 return (f32::NAN, f32::NAN);
             }
@@ -437,7 +428,11 @@ mod tests {
                     // Hole cells (the field bends by up to ~3 mm across the 6-cm hole):
                     // interpolated within 3σ of the kriging variance.
                     assert!(e < 2.5e-3, "hole ({r}, {c}): {e}");
-                    assert!(e < 3.0 * f64::from(g.sigma[k]) + 1e-5, "{e} vs σ {}", g.sigma[k]);
+                    assert!(
+                        e < 3.0 * f64::from(g.sigma[k]) + 1e-5,
+                        "{e} vs σ {}",
+                        g.sigma[k]
+                    );
                 }
             }
         }
@@ -449,11 +444,14 @@ mod tests {
         use rand::{RngExt, SeedableRng};
         let mut rng = StdRng::seed_from_u64(3);
         let (rows, cols, cell, s) = (60, 60, 0.02, 0.003);
-        let f = |r: usize, c: usize| 0.01 * ((r as f64 * cell * 5.0).sin() + (c as f64 * cell * 4.0).cos());
+        let f = |r: usize, c: usize| {
+            0.01 * ((r as f64 * cell * 5.0).sin() + (c as f64 * cell * 4.0).cos())
+        };
         let data: Vec<Option<CellMean>> = (0..rows * cols)
             .map(|k| {
                 let u: f64 = rng.random::<f64>().max(1e-300);
-                let g = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * rng.random::<f64>()).cos();
+                let g =
+                    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * rng.random::<f64>()).cos();
                 Some(CellMean {
                     h: f(k / cols, k % cols) + s * g,
                     var: s * s,

@@ -231,7 +231,10 @@ fn fit_linear(bins: &[LagBin], kind: VariogramKind, range: f64) -> (f64, f64, f6
 
 /// Fits one family: range on a log grid from the first lag to 20× the last, then golden
 /// section. Returns the model and its weighted residual.
-pub fn fit_kind(bins: &[LagBin], kind: VariogramKind) -> Result<(VariogramModel, f64), VariogramError> {
+pub fn fit_kind(
+    bins: &[LagBin],
+    kind: VariogramKind,
+) -> Result<(VariogramModel, f64), VariogramError> {
     if bins.len() < 3 {
         return Err(VariogramError::TooFewLags {
             needed: 3,
@@ -350,7 +353,11 @@ mod tests {
                 let u: f64 = rng.random::<f64>();
                 let k = ((1.0 / (1.0 - u)).powi(2) - 1.0).sqrt() / ell;
                 let t = rng.random::<f64>() * std::f64::consts::TAU;
-                (k * t.cos(), k * t.sin(), rng.random::<f64>() * std::f64::consts::TAU)
+                (
+                    k * t.cos(),
+                    k * t.sin(),
+                    rng.random::<f64>() * std::f64::consts::TAU,
+                )
             })
             .collect();
         let amp = sd * (2.0 / waves.len() as f64).sqrt();
@@ -362,16 +369,26 @@ mod tests {
                     .map(|(kx, ky, ph)| (kx * x + ky * y + ph).cos())
                     .sum();
                 let u: f64 = rng.random::<f64>().max(1e-300);
-                let n = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * rng.random::<f64>()).cos();
+                let n =
+                    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * rng.random::<f64>()).cos();
                 amp * s + noise * n
             })
             .collect();
         let bins = empirical_variogram(&values, rows, cols, cell, 20, 1);
         let (m, _) = fit_kind(&bins, VariogramKind::Exponential).unwrap();
-        assert!((m.nugget + m.sill) / (sd * sd + noise * noise) > 0.6, "{m:?}");
-        assert!((m.nugget + m.sill) / (sd * sd + noise * noise) < 1.5, "{m:?}");
+        assert!(
+            (m.nugget + m.sill) / (sd * sd + noise * noise) > 0.6,
+            "{m:?}"
+        );
+        assert!(
+            (m.nugget + m.sill) / (sd * sd + noise * noise) < 1.5,
+            "{m:?}"
+        );
         // The nugget is 4 % of the sill and only the first lags see it: right order only.
-        assert!(m.nugget / (noise * noise) > 0.1 && m.nugget / (noise * noise) < 3.0, "{m:?}");
+        assert!(
+            m.nugget / (noise * noise) > 0.1 && m.nugget / (noise * noise) < 3.0,
+            "{m:?}"
+        );
         assert!(m.range > 0.15 && m.range < 0.6, "{m:?}");
     }
 

@@ -13,7 +13,10 @@ fn bin() -> Command {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("roverloc-terrain-cli-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "roverloc-terrain-cli-{}-{name}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -35,7 +38,9 @@ fn gdalinfo(path: &Path) -> Option<Value> {
         Ok(o) if o.status.success() => Some(serde_json::from_slice(&o.stdout).unwrap()),
         Ok(o) => panic!("gdalinfo failed: {}", String::from_utf8_lossy(&o.stderr)),
         Err(_) => {
-            eprintln!("gdalinfo not installed (Debian: apt-get install gdal-bin): GDAL check skipped");
+            eprintln!(
+                "gdalinfo not installed (Debian: apt-get install gdal-bin): GDAL check skipped"
+            );
             None
         }
     }
@@ -63,7 +68,12 @@ fn bench_and_station_terrain_write_products_gdal_reads_and_errors_are_clean() {
             ])
             .arg(&dir),
     );
-    for variant in ["weighted-mean", "median", "kriging", "weighted-mean-telemetry"] {
+    for variant in [
+        "weighted-mean",
+        "median",
+        "kriging",
+        "weighted-mean-telemetry",
+    ] {
         let bands = v["pooled"][variant].as_array().unwrap();
         assert_eq!(bands.len(), 5, "{variant}");
         // 2–4 m is seen by both pairs: cells compared, errors finite and centimetre-level.
@@ -80,7 +90,16 @@ fn bench_and_station_terrain_write_products_gdal_reads_and_errors_are_clean() {
         bin()
             .arg("terrain")
             .arg(&st)
-            .args(["--cell-m", "0.04", "--half-size-m", "6", "--method", "kriging", "--json", "--out"])
+            .args([
+                "--cell-m",
+                "0.04",
+                "--half-size-m",
+                "6",
+                "--method",
+                "kriging",
+                "--json",
+                "--out",
+            ])
             .arg(&out),
     );
     assert_eq!(t["method"], "kriging");
@@ -104,10 +123,16 @@ fn bench_and_station_terrain_write_products_gdal_reads_and_errors_are_clean() {
     }
     let ply = std::fs::read(out.join("points.ply")).unwrap();
     let header = String::from_utf8_lossy(&ply[..300.min(ply.len())]).to_string();
-    assert!(header.contains(&format!("element vertex {}", t["points"])), "{header}");
+    assert!(
+        header.contains(&format!("element vertex {}", t["points"])),
+        "{header}"
+    );
     // The GeoTIFF: its own reader, then GDAL.
-    let dem = roverloc_terrain::io::geotiff::read_dem(&out.join("dem.tif"), Some(&out.join("dem_sigma.tif")))
-        .unwrap();
+    let dem = roverloc_terrain::io::geotiff::read_dem(
+        &out.join("dem.tif"),
+        Some(&out.join("dem_sigma.tif")),
+    )
+    .unwrap();
     assert_eq!((dem.rows(), dem.cols()), (n, n));
     let g = dem.georef();
     assert!((g.cell - 0.04).abs() < 1e-12);

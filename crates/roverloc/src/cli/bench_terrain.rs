@@ -144,7 +144,12 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
         bail!("--image-px must be in [128, 2048] (got {})", args.image_px);
     }
     let t0 = Instant::now();
-    let scene = small_scene(args.seed, args.stations.max(2), args.spacing_m, &args.yaw_deg);
+    let scene = small_scene(
+        args.seed,
+        args.stations.max(2),
+        args.spacing_m,
+        &args.yaw_deg,
+    );
     scene.validate("bench scene")?;
     let sim = Simulation::new(&scene, small_rig(args.image_px)?).context("simulation")?;
     let root = args.out.join("dataset");
@@ -190,7 +195,10 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
         };
         let cloud_adj = station_cloud(&st, &ds.rig, Some(&r.adjustment), &topts)?;
         let cloud_tel = station_cloud(&st, &ds.rig, None, &topts)?;
-        let rover_xy = [tr.T_world_rover.translation.x, tr.T_world_rover.translation.y];
+        let rover_xy = [
+            tr.T_world_rover.translation.x,
+            tr.T_world_rover.translation.y,
+        ];
         let mut rows = vec![];
         for (v, &(name, method, adjusted)) in variants.iter().enumerate() {
             let cloud = if adjusted { &cloud_adj } else { &cloud_tel };
@@ -278,7 +286,9 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
                 );
             }
         }
-        outln!("  target (issue 8): MAE < 8 mm over 2–6 m; seed 002: 10.4 mm check-point error over 2.0–6.1 m");
+        outln!(
+            "  target (issue 8): MAE < 8 mm over 2–6 m; seed 002: 10.4 mm check-point error over 2.0–6.1 m"
+        );
         outln!("wrote {}", args.out.join("results.json").display());
     }
     Ok(ExitCode::SUCCESS)

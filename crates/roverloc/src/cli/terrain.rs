@@ -400,7 +400,10 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
             t.grid.holes
         );
         if let Some(b) = summary["errors"]["bands"].as_array() {
-            outln!("errors against {}:", summary["errors"]["truth"].as_str().unwrap_or(""));
+            outln!(
+                "errors against {}:",
+                summary["errors"]["truth"].as_str().unwrap_or("")
+            );
             for e in b {
                 outln!(
                     "  {:>4}–{:<4} m  MAE {:>7.2} mm  RMS {:>7.2} mm  cells {:>8}  |err|<2σ {:.2}",
