@@ -14,9 +14,10 @@
 //! poses in the rover frame, not the rover's localization. The truth is the simulator's
 //! terrain in memory — the exact surface the renderer intersected (bilinear between 2-cm
 //! posts) — sampled at every DEM cell centre, not the decimated `truth/dem.f32`. Rows:
-//! `weighted-mean`, `median`, `kriging` (adjusted poses) and `weighted-mean-telemetry` (the
-//! mast-chain poses, to show what the block adjustment buys). Bands pool the cells of all
-//! stations.
+//! `weighted-mean`, `median`, `kriging` (adjusted poses), `kriging-same-cells` (kriging
+//! scored only on the cells the weighted mean measured, since kriging also fills holes) and
+//! `weighted-mean-telemetry` (the mast-chain poses, to show what the block adjustment buys).
+//! Bands pool the cells of all stations.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,6 +33,7 @@ use roverloc_nav::terrain::{
 use roverloc_sim::dataset::{DatasetOptions, write_dataset};
 use roverloc_sim::simulation::Simulation;
 use roverloc_sim::terrain::HeightField;
+use roverloc_terrain::dem::Dem;
 use roverloc_terrain::gridding::{GridMethod, GridOptions};
 use serde_json::{Value, json};
 
@@ -175,6 +177,8 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
         ("weighted-mean-telemetry", GridMethod::WeightedMean, false),
     ];
     let mut pools = vec![Pool::default(); variants.len()];
+    // Kriging on exactly the cells the weighted mean measured (kriging also fills holes).
+    let mut pool_same = Pool::default();
     let mut per_station = vec![];
     let truth = |x: f64, y: f64| sim.terrain.height(x, y);
     for k in 0..args.stations {
@@ -200,6 +204,7 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
             tr.T_world_rover.translation.y,
         ];
         let mut rows = vec![];
+        let mut measured: Option<Vec<bool>> = None;
         for (v, &(name, method, adjusted)) in variants.iter().enumerate() {
             let cloud = if adjusted { &cloud_adj } else { &cloud_tel };
             let t = terrain_from_cloud(
@@ -211,6 +216,26 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
             )?;
             let e = terrain_errors(&t.dem, &truth, rover_xy, &bands);
             pools[v].add(&e);
+            if name == "weighted-mean" {
+                measured = Some(t.dem.elevation().iter().map(|h| !h.is_nan()).collect());
+            }
+            if let (GridMethod::Kriging, Some(m)) = (method, &measured) {
+                let mask = |b: &[f32]| -> Vec<f32> {
+                    b.iter()
+                        .zip(m)
+                        .map(|(v, k)| if *k { *v } else { f32::NAN })
+                        .collect()
+                };
+                let sigma = t.dem.sigma().context("kriging DEM without σ")?;
+                let same = Dem::new(
+                    t.dem.rows(),
+                    t.dem.cols(),
+                    t.dem.georef(),
+                    mask(t.dem.elevation()),
+                )?
+                .with_sigma(mask(sigma))?;
+                pool_same.add(&terrain_errors(&same, &truth, rover_xy, &bands));
+            }
             rows.push(json!({
                 "variant": name,
                 "bands": bands_json(&e),
@@ -231,11 +256,12 @@ pub fn run(args: &BenchTerrainArgs) -> Result<ExitCode> {
             "warnings": cloud_adj.warnings,
         }));
     }
-    let pooled: Vec<(&str, Vec<BandError>)> = variants
+    let mut pooled: Vec<(&str, Vec<BandError>)> = variants
         .iter()
         .zip(&pools)
         .map(|(v, p)| (v.0, p.bands(&bands)))
         .collect();
+    pooled.insert(3, ("kriging-same-cells", pool_same.bands(&bands)));
     let results = json!({
         "seed": args.seed,
         "stations": args.stations,
