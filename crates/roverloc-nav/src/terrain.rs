@@ -42,6 +42,26 @@
 //! absolute, RMS, bias, count and the σ-consistency (fraction with `|err| < 2σ`, RMS of
 //! `err/σ`).
 //!
+//! # Measured
+//!
+//! `roverloc bench terrain --seed S --stations 3` (S = 1, 2, 3; 512-px images, five Navcam
+//! pairs at mast yaw −40…40°, 2-cm cells, block-adjusted poses, stations at their true
+//! `T_world_rover`, truth = the rendered surface), mean over the seeds of the pooled MAE,
+//! millimetres:
+//!
+//! | band | weighted mean | median | kriging (same cells) | telemetry poses (weighted mean) |
+//! |---|---|---|---|---|
+//! | 1–2 m | 2.49 | 2.50 | 2.46 | 6.42 |
+//! | 2–4 m | 5.07 | 5.11 | 4.88 | 13.12 |
+//! | 4–6 m | 8.44 | 8.49 | 7.98 | 23.46 |
+//! | 6–10 m | 14.74 | 14.79 | 13.54 | 41.02 |
+//! | **2–6 m** | **7.11** (6.10 / 7.68 / 7.54) | 7.15 | **6.76** (5.71 / 7.43 / 7.13) | 19.38 |
+//!
+//! σ-consistency (2–6 m): 95 % of the cells within 2σ, RMS of err/σ 1.07 (weighted mean),
+//! 1.07 (kriging). Per station (shared 2-core machine): ~1.1 M points; rectification
+//! 0.23–0.41 s, SGM 1.0–2.5 s, points 0.25–0.49 s; gridding of the 1001 × 1001 DEM: weighted
+//! mean 0.07–0.18 s, median 0.11–0.21 s, kriging 0.53–1.15 s; DOM 0.04–0.11 s.
+//!
 //! # Conventions and failure modes
 //!
 //! World NED, `h = −z_world`, metres; images `L_0, R_0, …, H_l, H_r` as in

@@ -330,7 +330,11 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
         cell_m: args.cell_m,
         half_size_m: args.half_size_m,
         max_range_m: args.half_size_m,
-        include_hazcam: args.hazcam,
+        include_hazcam: args.hazcam
+            || args
+                .pairs
+                .as_ref()
+                .is_some_and(|p| p.iter().any(|n| n == "hazcam")),
         T_world_rover,
         keep_points: true,
         only_pairs: args.pairs.clone(),
