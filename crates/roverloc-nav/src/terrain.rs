@@ -27,7 +27,9 @@
 //!    pose covariance of the pair's left camera (right tangent of `T_cam_rover`,
 //!    `δp_rover = −ρ + [p_rover]× φ`; the adjustment's, or the mast chain's from the
 //!    joint-angle σ for telemetry poses), the induced variance of `h` is carried as the
-//!    points' correlated part ([`GridPoint::common_var_h`]), which averaging does not reduce.
+//!    points' correlated part ([`GridPoint::common_var_h`]), which averaging does not reduce;
+//!    so is that of the station's placement when [`TerrainOptions::T_world_rover_covariance`]
+//!    is given (`δp_world = R_world_rover (ρ − [p_rover]× φ)`).
 //! 5. All pairs are merged and gridded ([`roverloc_terrain::gridding`]) on a square of
 //!    half-width [`TerrainOptions::half_size_m`] around the rover, cell edges on multiples
 //!    of the cell size; points farther than [`TerrainOptions::max_range_m`] from the rover
@@ -125,6 +127,10 @@ pub struct TerrainOptions {
     pub pose_covariance: bool,
     /// `T_world_rover` to place the station (default: the telemetry's).
     pub T_world_rover: Option<Se3>,
+    /// Covariance of `T_world_rover` (6 × 6, right tangent `[ρ; φ]`, e.g. the localization's):
+    /// its effect on `h`, common to all the station's points, is added to their correlated
+    /// variance. `None`: the station's placement is taken as exact.
+    pub T_world_rover_covariance: Option<nalgebra::Matrix6<f64>>,
     /// Keep the merged points (grey, world) for export.
     pub keep_points: bool,
     /// Use only the pairs of these names (`navcam-<index>`, `hazcam`); `None`: all.
@@ -148,6 +154,7 @@ impl Default for TerrainOptions {
             include_hazcam: false,
             pose_covariance: true,
             T_world_rover: None,
+            T_world_rover_covariance: None,
             keep_points: false,
             only_pairs: None,
             adjust: AdjustOptions::default(),
@@ -564,15 +571,25 @@ pub fn station_cloud(
                 }
                 let cov_w = R_wr * p.cov_cam * R_wr.transpose();
                 let mut gp = GridPoint::new(p_w, 0.5 * (cov_w + cov_w.transpose()));
+                let p_r = T_rover_rect.transform_point(&p.p_cam);
+                if let Some(c) = &opts.T_world_rover_covariance {
+                    // T_world_rover·exp(δ): δp_world = R_world_rover (ρ − [p_rover]× φ).
+                    let mut J = nalgebra::Matrix3x6::<f64>::zeros();
+                    J.fixed_view_mut::<3, 3>(0, 0)
+                        .copy_from(&Matrix3::identity());
+                    J.fixed_view_mut::<3, 3>(0, 3)
+                        .copy_from(&-p_r.cross_matrix());
+                    let jz = R_world_rover.row(2) * J;
+                    gp.common_var_h += (jz * c * jz.transpose())[(0, 0)].max(0.0);
+                }
                 if let Some(c) = cov_pose {
-                    let p_r = T_rover_rect.transform_point(&p.p_cam);
                     let mut J = nalgebra::Matrix3x6::<f64>::zeros();
                     J.fixed_view_mut::<3, 3>(0, 0)
                         .copy_from(&-Matrix3::identity());
                     J.fixed_view_mut::<3, 3>(0, 3)
                         .copy_from(&p_r.cross_matrix());
                     let jz = R_world_rover.row(2) * J;
-                    gp.common_var_h = (jz * c * jz.transpose())[(0, 0)].max(0.0);
+                    gp.common_var_h += (jz * c * jz.transpose())[(0, 0)].max(0.0);
                 }
                 let [u, v] = p.pixel;
                 let grey = (left.get(u, v).clamp(0.0, 1.0) * 255.0).round() as u8;
