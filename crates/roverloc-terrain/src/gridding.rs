@@ -45,6 +45,9 @@ use crate::dem::{Dem, DemError, Georef};
 use crate::kriging::{KrigingError, KrigingOptions, krige_grid};
 use crate::variogram::VariogramModel;
 
+/// Largest grid [`grid_points`] accepts (cells).
+pub const MAX_CELLS: usize = 100_000_000;
+
 /// One input point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GridPoint {
@@ -262,6 +265,12 @@ pub fn grid_points(
         return Err(GridError::BadOption {
             name: "grid",
             what: format!("{} × {} cells (need at least 2 × 2)", grid.rows, grid.cols),
+        });
+    }
+    if grid.rows.saturating_mul(grid.cols) > MAX_CELLS {
+        return Err(GridError::BadOption {
+            name: "grid",
+            what: format!("{} × {} cells (at most {MAX_CELLS})", grid.rows, grid.cols),
         });
     }
     if opts.min_points == 0 {
@@ -676,6 +685,11 @@ mod tests {
         );
         assert_eq!(dem.holes(), grid.rows * grid.cols - 1);
         assert!(GridSpec::around(0.0, 0.0, 0.01, 0.02).is_err());
+        let huge = GridSpec::around(0.0, 0.0, 1000.0, 0.01).unwrap();
+        assert!(matches!(
+            grid_points(&[good], &huge, &opts),
+            Err(GridError::BadOption { name: "grid", .. })
+        ));
         assert!(GridSpec::around(f64::NAN, 0.0, 1.0, 0.02).is_err());
     }
 }
