@@ -11,8 +11,14 @@
 //! "effort"); Dijkstra (binary heap, ties broken by node index, so the result is
 //! deterministic) from the start node gives the cost to every node and the predecessor tree
 //! for the paths. The start node is always entered (the rover is there) even when it fails
-//! the limits. Optimal on the grid, not in the continuum (8-connected paths are up to 8 %
-//! longer than straight lines).
+//! the limits, and nodes within [`PathOptions::known_radius_m`] of the start whose plane fit
+//! is unknown (DEM holes: the mast cameras do not see the ground under and just around the
+//! rover, which it is standing on or has just crossed) are passable as flat ground; nodes
+//! there that fail the limits, or whose fit window leaves the DEM, stay blocked. Farther
+//! unknown nodes are passable at [`PathOptions::unknown_cost_factor`] times the cost (a
+//! site behind unmapped ground stays reachable, at a price), or block. Optimal on
+//! the grid, not in the continuum (8-connected paths are up to 8 % longer than straight
+//! lines).
 //!
 //! Failure modes: none; unreachable nodes get infinite cost.
 
@@ -33,6 +39,12 @@ pub struct PathOptions {
     pub max_roughness: f64,
     /// Extra cost per unit of slope relative to the limit.
     pub slope_weight: f64,
+    /// Radius around the start within which unknown (hole) nodes are passable at the cost of
+    /// flat ground, metres (module doc; 0: none).
+    pub known_radius_m: f64,
+    /// Farther unknown nodes are passable with their edge cost multiplied by this
+    /// (optimistic planning through unmapped ground, penalised); `None`: they block.
+    pub unknown_cost_factor: Option<f64>,
 }
 
 impl Default for PathOptions {
@@ -42,6 +54,8 @@ impl Default for PathOptions {
             max_slope: 20f64.to_radians(),
             max_roughness: 0.05,
             slope_weight: 1.0,
+            known_radius_m: 2.0,
+            unknown_cost_factor: Some(3.0),
         }
     }
 }
@@ -88,24 +102,32 @@ pub fn cost_map(dem: &Dem, plane: &PlaneFit, start: (usize, usize), opts: &PathO
             (j * f + f / 2).min(dem.cols() - 1),
         )
     };
-    let slope: Vec<f64> = (0..rows * cols)
+    let known2 = (opts.known_radius_m / dem.cell()).powi(2);
+    // Per node: slope (NaN = blocked) and edge-cost multiplier.
+    let node: Vec<(f64, f64)> = (0..rows * cols)
         .map(|n| {
             let (r, c) = centre(n);
             let (s, ro) = (
                 plane.slope[r * dem.cols() + c],
                 plane.roughness[r * dem.cols() + c],
             );
-            if s.is_nan()
-                || ro.is_nan()
-                || s as f64 > opts.max_slope
-                || ro as f64 > opts.max_roughness
-            {
-                f64::NAN
-            } else {
-                s as f64
+            // Unknown because of holes, not because the window leaves the DEM.
+            let h = plane.half;
+            let inside = r >= h && c >= h && r + h < dem.rows() && c + h < dem.cols();
+            let near = inside
+                && (r as f64 - start.0 as f64).powi(2) + (c as f64 - start.1 as f64).powi(2)
+                    <= known2;
+            let unknown = s.is_nan() || ro.is_nan();
+            match (unknown, near, opts.unknown_cost_factor) {
+                (true, true, _) => (0.0, 1.0),
+                (true, false, Some(k)) if inside => (0.0, k),
+                (true, _, _) => (f64::NAN, 1.0),
+                _ if s as f64 > opts.max_slope || ro as f64 > opts.max_roughness => (f64::NAN, 1.0),
+                _ => (s as f64, 1.0),
             }
         })
         .collect();
+    let slope: Vec<f64> = node.iter().map(|n| n.0).collect();
     let s0 = (start.0 / f).min(rows - 1) * cols + (start.1 / f).min(cols - 1);
     let mut cost = vec![f64::INFINITY; rows * cols];
     let mut prev = vec![usize::MAX; rows * cols];
@@ -142,8 +164,10 @@ pub fn cost_map(dem: &Dem, plane: &PlaneFit, start: (usize, usize), opts: &PathO
             } else {
                 step
             };
-            let w =
-                len * (1.0 + opts.slope_weight * (slope_of(u) + slope[v]) / (2.0 * opts.max_slope));
+            let w = len
+                * (1.0 + opts.slope_weight * (slope_of(u) + slope[v]) / (2.0 * opts.max_slope))
+                * 0.5
+                * (node[u].1 + node[v].1);
             let nd = d + w;
             if nd < cost[v] {
                 cost[v] = nd;
@@ -238,5 +262,69 @@ mod tests {
         assert_eq!(p.last(), Some(&(35, 5)));
         assert!(p.iter().any(|&(_, c)| c >= 30));
         assert_eq!(m.cost_at(5, 5), 0.0);
+    }
+
+    #[test]
+    fn the_unseen_ground_around_the_rover_is_passable_but_not_a_wall_there() {
+        let g = Georef {
+            north_edge: 6.0,
+            west_edge: 0.0,
+            cell: 0.1,
+        };
+        // Flat ground with a hole of radius 1.2 m around the rover at (3, 3), and a steep
+        // ridge inside that radius to the east.
+        let dem = Dem::from_fn(60, 60, g, |x, y| {
+            let d = (x - 3.0).hypot(y - 3.0);
+            if d < 1.2 { None } else { Some(0.0) }
+        })
+        .unwrap();
+        let plane = plane_fit(&dem, 1);
+        let start = (30, 30);
+        let far = (5, 30);
+        let blind = PathOptions {
+            path_cell_m: 0.1,
+            known_radius_m: 0.0,
+            unknown_cost_factor: None,
+            ..Default::default()
+        };
+        assert!(
+            cost_map(&dem, &plane, start, &blind)
+                .cost_at(far.0, far.1)
+                .is_infinite()
+        );
+        let m = cost_map(
+            &dem,
+            &plane,
+            start,
+            &PathOptions {
+                path_cell_m: 0.1,
+                ..Default::default()
+            },
+        );
+        let c = m.cost_at(far.0, far.1);
+        assert!(c.is_finite() && c < 2.8, "{c}");
+        // A wall within the radius still blocks: the known radius only lends unknown cells.
+        let walled = Dem::from_fn(60, 60, g, |x, y| {
+            let d = (x - 3.0).hypot(y - 3.0);
+            if d < 0.5 {
+                None
+            } else if d < 1.5 {
+                Some(2.0 * d)
+            } else {
+                Some(3.0)
+            }
+        })
+        .unwrap();
+        let wp = plane_fit(&walled, 1);
+        let w = cost_map(
+            &walled,
+            &wp,
+            start,
+            &PathOptions {
+                path_cell_m: 0.1,
+                ..Default::default()
+            },
+        );
+        assert!(w.cost_at(far.0, far.1).is_infinite());
     }
 }

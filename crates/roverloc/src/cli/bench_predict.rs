@@ -33,26 +33,25 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use nalgebra::Vector2;
-use rand::RngExt;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use roverloc_geom::rover::RoverModel;
-use roverloc_sim::rover::{Suspension, rocker_bogie_settle, ypr_from_rotation};
+use roverloc_sim::rover::Suspension;
 use roverloc_sim::scene::TerrainConfig;
 use roverloc_sim::terrain::{HeightField, Terrain};
 use roverloc_terrain::dem::{Dem, Georef};
 use roverloc_terrain::io::geotiff::{encode_band, encode_dem};
 use roverloc_terrain::settle::clearance::default_half_window;
-use roverloc_terrain::settle::four_wheel::predict_four_wheel;
-use roverloc_terrain::settle::rocker_bogie::predict_rocker_bogie;
 use roverloc_terrain::settle::{RoverGeometry, SuspensionOptions};
 use roverloc_terrain::sites::Limits;
 use roverloc_terrain::sites::rank::{RankOptions, rank};
 use roverloc_terrain::sites::search::{SearchOptions, search};
 use serde_json::{Value, json};
 
+use super::attitude_eval::{
+    AttitudeModel, AttitudeStats, PoseSampling, Predictor, compare_attitude,
+};
 use super::output::write_atomic;
 
 /// Arguments of `roverloc bench predict`.
@@ -144,31 +143,6 @@ fn noisy_dem(terrain: &Terrain, n: usize, sigma_d: f64, seed: u64) -> Result<(De
     Ok((noisy, truth))
 }
 
-#[derive(Default)]
-struct Stats {
-    dp: Vec<f64>,
-    dr: Vec<f64>,
-    zp: Vec<f64>,
-    zr: Vec<f64>,
-    failed: usize,
-}
-
-impl Stats {
-    fn json(&self) -> Value {
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
-        let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<_>>();
-        let max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        json!({
-            "n": self.dp.len(),
-            "failed": self.failed,
-            "pitch_deg": { "mean": mean(&self.dp), "rms": rms(&self.dp), "mean_abs": mean(&abs(&self.dp)), "max_abs": max(&self.dp) },
-            "roll_deg": { "mean": mean(&self.dr), "rms": rms(&self.dr), "mean_abs": mean(&abs(&self.dr)), "max_abs": max(&self.dr) },
-            "rms_error_over_sigma": if self.zp.is_empty() { Value::Null } else { json!({ "pitch": rms(&self.zp), "roll": rms(&self.zr) }) },
-        })
-    }
-}
-
 /// Runs `roverloc bench predict`.
 ///
 /// # Errors
@@ -201,7 +175,7 @@ fn accuracy(args: &BenchPredictArgs) -> Result<Value> {
         "four_wheel_noise_free",
         "rocker_bogie_noise_free",
     ];
-    let mut stats: Vec<Stats> = (0..4).map(|_| Stats::default()).collect();
+    let mut stats: Vec<AttitudeStats> = (0..4).map(|_| AttitudeStats::default()).collect();
     let mut per_seed = Vec::new();
     let t0 = Instant::now();
     for &seed in &args.seeds {
@@ -212,55 +186,37 @@ fn accuracy(args: &BenchPredictArgs) -> Result<Value> {
             let sp = p.with_extension("sigma.tif");
             write_atomic(&sp, &encode_band(&dem, dem.sigma().unwrap_or(&[]))?)?;
         }
-        let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 7);
-        let mut seed_stats: Vec<Stats> = (0..4).map(|_| Stats::default()).collect();
-        let mut done = 0;
-        let mut tries = 0;
-        while done < args.poses && tries < 20 * args.poses {
-            tries += 1;
-            let range = rng.random_range(1.5..4.5);
-            let bearing = rng.random_range(0.0..std::f64::consts::TAU);
-            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-            let (x, y) = (range * bearing.cos(), range * bearing.sin());
-            let Ok(truth) = rocker_bogie_settle(&susp, &terrain, Vector2::new(x, y), yaw) else {
-                continue;
-            };
-            let (_, tp, tr) = ypr_from_rotation(&truth.T_world_rover.r());
-            done += 1;
-            for (m, d) in [(0, &dem), (1, &dem), (2, &clean), (3, &clean)] {
-                let p = if m % 2 == 0 {
-                    predict_four_wheel(d, &geom, x, y, yaw, hw)
-                } else {
-                    predict_rocker_bogie(d, &geom, x, y, yaw, hw)
-                };
-                let s = &mut seed_stats[m];
-                match p {
-                    Ok(p) => {
-                        let (ep, er) = ((p.pitch - tp).to_degrees(), (p.roll - tr).to_degrees());
-                        s.dp.push(ep);
-                        s.dr.push(er);
-                        if let (Some(sp), Some(sr)) = (p.sigma_pitch, p.sigma_roll)
-                            && sp > 0.0
-                            && sr > 0.0
-                        {
-                            s.zp.push(ep / sp.to_degrees());
-                            s.zr.push(er / sr.to_degrees());
-                        }
-                    }
-                    Err(_) => s.failed += 1,
-                }
-            }
-        }
+        let preds = [
+            Predictor {
+                dem: &dem,
+                model: AttitudeModel::FourWheel,
+            },
+            Predictor {
+                dem: &dem,
+                model: AttitudeModel::RockerBogie,
+            },
+            Predictor {
+                dem: &clean,
+                model: AttitudeModel::FourWheel,
+            },
+            Predictor {
+                dem: &clean,
+                model: AttitudeModel::RockerBogie,
+            },
+        ];
+        let sampling = PoseSampling {
+            centre: [0.0, 0.0],
+            range_m: [1.5, 4.5],
+            sector: None,
+            poses: args.poses,
+            seed,
+        };
+        let seed_stats = compare_attitude(&terrain, &susp, &geom, hw, &preds, &sampling);
         let mut o = serde_json::Map::new();
         o.insert("seed".into(), json!(seed));
         for (k, s) in seed_stats.into_iter().enumerate() {
             o.insert(names[k].into(), s.json());
-            let all = &mut stats[k];
-            all.dp.extend(&s.dp);
-            all.dr.extend(&s.dr);
-            all.zp.extend(&s.zp);
-            all.zr.extend(&s.zr);
-            all.failed += s.failed;
+            stats[k].extend(&s);
         }
         per_seed.push(Value::Object(o));
     }

@@ -76,7 +76,7 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
             )?;
         }
         let run_out = args.out.join(format!("seed-{seed}-run"));
-        let r = run_dataset(&root, &run_out, &args.pipeline, false, false)?;
+        let r = run_dataset(&root, &run_out, &args.pipeline, false, false, false)?;
         let mut s = r.summary;
         s["seed"] = json!(seed);
         if !args.json {

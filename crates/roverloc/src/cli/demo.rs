@@ -27,10 +27,14 @@ use roverloc_sim::dataset::{DatasetOptions, write_dataset};
 use roverloc_sim::simulation::Simulation;
 use serde_json::{Value, json};
 
-use super::mission::{Anchor, LocalizeSection, Mission};
+use roverloc_data::Dataset;
+
+use super::mission::{Anchor, LocalizeSection, Mission, PredictSection, TerrainSection};
+use super::report::{ReportExtras, write_report};
 use super::run::write_summary;
-use super::stages::{Completion, RunOptions, run_mission};
+use super::stages::{Completion, MissionRun, RunOptions, run_mission};
 use super::station::{PipelineArgs, small_rig, small_scene};
+use super::truth_eval::evaluate;
 
 /// Arguments of `roverloc demo`.
 #[derive(Args, Debug)]
@@ -66,6 +70,9 @@ pub struct DemoArgs {
     /// Reuse the stage outputs already in OUT whose inputs are unchanged (default: rerun all).
     #[arg(long)]
     resume: bool,
+    /// Random poses (2–6 m ahead of the last station) for `attitude_prediction_rms_deg`.
+    #[arg(long, default_value_t = 200)]
+    attitude_poses: usize,
     /// Print the summary as one JSON object on stdout instead of the table.
     #[arg(long)]
     json: bool,
@@ -77,12 +84,15 @@ pub struct DatasetRun {
     pub summary: Value,
     /// How far the mission got.
     pub completion: Completion,
+    /// The mission's products (stations, poses, DEMs, sites).
+    pub run: MissionRun,
 }
 
 /// Runs the mission stages ([`super::stages`]) on a simulated data set with truth — every
 /// station adjusted, the traverse localized from the first station's true pose — and
-/// evaluates both against the truth (the demo and `bench stations`). Outputs go to `out`;
-/// `resume` skips the units whose inputs are unchanged.
+/// evaluates both against the truth (the demo and `bench stations`); with `terrain`, also the
+/// terrain (per station) and predict (last station) stages. Outputs go to `out`; `resume`
+/// skips the units whose inputs are unchanged.
 ///
 /// # Errors
 /// Unreadable data sets; fewer than two processed stations.
@@ -92,6 +102,7 @@ pub fn run_dataset(
     args: &PipelineArgs,
     resume: bool,
     progress: bool,
+    terrain: bool,
 ) -> Result<DatasetRun> {
     args.options()?;
     let m = Mission {
@@ -102,8 +113,14 @@ pub fn run_dataset(
         localize: LocalizeSection {
             anchor: Anchor::Truth,
         },
-        terrain: Default::default(),
-        predict: Default::default(),
+        terrain: TerrainSection {
+            enabled: terrain,
+            ..Default::default()
+        },
+        predict: PredictSection {
+            enabled: terrain,
+            ..Default::default()
+        },
         report: Default::default(),
     };
     let r = run_mission(
@@ -117,12 +134,14 @@ pub fn run_dataset(
         bail!("{why}: {:?}", r.summary["warnings"]);
     }
     Ok(DatasetRun {
-        summary: r.summary,
-        completion: r.completion,
+        summary: r.summary.clone(),
+        completion: r.completion.clone(),
+        run: r,
     })
 }
 
-/// Simulates and writes the data set of the demo / bench into `target` (replacing it).
+/// Simulates and writes the data set of the demo / bench into `target` (replacing it);
+/// returns the seconds it took and the simulation (its true terrain scores the products).
 pub fn simulate_dataset(
     target: &Path,
     seed: u64,
@@ -130,7 +149,7 @@ pub fn simulate_dataset(
     spacing_m: f64,
     yaw_deg: &[f64],
     image_px: u32,
-) -> Result<f64> {
+) -> Result<(f64, Simulation)> {
     let t0 = Instant::now();
     let scene = small_scene(seed, stations, spacing_m, yaw_deg);
     scene.validate("demo scene")?;
@@ -145,7 +164,7 @@ pub fn simulate_dataset(
         &mut |_| {},
     )
     .with_context(|| format!("writing {}", target.display()))?;
-    Ok(t0.elapsed().as_secs_f64())
+    Ok((t0.elapsed().as_secs_f64(), sim))
 }
 
 /// Runs `roverloc demo`.
@@ -173,7 +192,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         indicatif::ProgressBar::new_spinner()
     };
     bar.set_message("rendering the traverse");
-    let t_sim = simulate_dataset(
+    let (t_sim, sim) = simulate_dataset(
         &root,
         args.seed,
         args.stations,
@@ -182,8 +201,39 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         args.image_px,
     )?;
     bar.finish_and_clear();
-    let run = run_dataset(&root, &args.out, &args.pipeline, args.resume, !args.json)?;
+    let run = run_dataset(
+        &root,
+        &args.out,
+        &args.pipeline,
+        args.resume,
+        !args.json,
+        true,
+    )?;
     let mut summary = run.summary;
+    // Terrain and attitude against the truth.
+    let t_eval = Instant::now();
+    let ds = Dataset::open(&root)?;
+    let truth_poses: Vec<_> = run
+        .run
+        .stations
+        .iter()
+        .map(|(s, _)| ds.truth_of(s.index).map(|t| t.T_world_rover))
+        .collect::<Option<_>>()
+        .context("the demo data set lacks the truth of a station")?;
+    let method = serde_json::to_value(TerrainSection::default().method)?;
+    let eval = evaluate(
+        &run.run,
+        &truth_poses,
+        &sim.terrain,
+        &sim.rover,
+        method.as_str().unwrap_or("kriging"),
+        args.attitude_poses,
+        args.seed,
+    )?;
+    for (k, v) in eval.keys {
+        summary[k] = v;
+    }
+    summary["timings_s"]["stages"]["evaluate"] = json!(t_eval.elapsed().as_secs_f64());
     summary["seed"] = json!(args.seed);
     summary["config"] = json!({
         "simulation": "rendered stations (roverloc-sim), read back through roverloc-data",
@@ -198,6 +248,31 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     let total = t0.elapsed().as_secs_f64();
     summary["timings_s"]["total"] = json!(total);
     summary["seconds_per_station"] = json!(total / args.stations as f64);
+    let t_report = Instant::now();
+    let truth_xy = truth_poses
+        .iter()
+        .map(|t| Some([t.translation.x, t.translation.y]))
+        .collect();
+    let extras = ReportExtras {
+        title: Some(format!(
+            "roverloc demo — simulated traverse, seed {}",
+            args.seed
+        )),
+        subtitle: Some(format!(
+            "{} stations · {:.1} m path · {} Navcam pairs + 1 Hazcam pair per station at {} × {} px",
+            args.stations,
+            summary["path_length_m"].as_f64().unwrap_or(f64::NAN),
+            args.yaw_deg.len(),
+            args.image_px,
+            args.image_px
+        )),
+        attitude: Some(&eval.samples),
+        truth_xy,
+    };
+    summary["timings_s"]["stages"]["report"] = json!(0.0);
+    let report = write_report(&args.out, &summary, &run.run, &extras)?;
+    summary["timings_s"]["stages"]["report"] = json!(t_report.elapsed().as_secs_f64());
+    summary["report"] = json!(report.display().to_string());
     write_summary(&args.out, &summary)?;
     if args.json {
         outln!("{}", serde_json::to_string(&summary).context("summary")?);

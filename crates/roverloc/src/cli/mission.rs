@@ -16,15 +16,29 @@
 //! [localize]
 //! anchor = "telemetry"          # first station's pose: "telemetry" or "truth"
 //!
-//! [terrain]                     # reserved for the terrain, predict and report stages
-//! [predict]
+//! [terrain]                     # DEM + σ, orthoimage per station
+//! enabled = true
+//! method = "kriging"            # "kriging", "weighted-mean" or "median"
+//! cell_m = 0.02
+//! half_size_m = 10.0
+//! hazcam = false                # also match the Hazcam pair
+//! ply = false                   # also write points.ply (large: ~40 MB per station)
+//!
+//! [predict]                     # site search on the last station's DEM
+//! enabled = true
+//! limits = "limits.toml"        # optional, relative to this file (default: seed 002's)
+//! model = "four-wheel"          # or "rocker-bogie"
+//! top_k = 5
+//! verify_rocker_bogie = true
+//!
 //! [report]
+//! enabled = true
+//! title = "Drive 42"            # optional
 //! ```
 //!
 //! Every key is checked: an unknown or mistyped key is an error naming the file, line, column
 //! and key (serde `deny_unknown_fields`, spans from the `toml` parser); values are checked
-//! (positive precisions, at least one feature). The reserved sections accept any table for
-//! now and hand it to their stages, which will type them.
+//! (positive precisions, at least one feature, a positive cell size).
 
 use std::path::{Path, PathBuf};
 
@@ -86,6 +100,121 @@ pub struct LocalizeSection {
     pub anchor: Anchor,
 }
 
+/// Gridding method of `[terrain]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GridMethodName {
+    /// Ordinary kriging with a fitted variogram (seed 002).
+    #[default]
+    Kriging,
+    /// Inverse-variance weighted mean.
+    WeightedMean,
+    /// Median.
+    Median,
+}
+
+impl GridMethodName {
+    /// The gridding method.
+    pub fn method(self) -> roverloc_terrain::gridding::GridMethod {
+        use roverloc_terrain::gridding::GridMethod;
+        match self {
+            Self::Kriging => GridMethod::Kriging,
+            Self::WeightedMean => GridMethod::WeightedMean,
+            Self::Median => GridMethod::Median,
+        }
+    }
+}
+
+/// `[terrain]`: the per-station DEM, σ and orthoimage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerrainSection {
+    /// Run the stage.
+    pub enabled: bool,
+    /// Gridding method.
+    pub method: GridMethodName,
+    /// DEM cell, metres.
+    pub cell_m: f64,
+    /// Half-width of the DEM square around the rover, metres.
+    pub half_size_m: f64,
+    /// Match the Hazcam pair too.
+    pub hazcam: bool,
+    /// Also write `points.ply`.
+    pub ply: bool,
+}
+
+impl Default for TerrainSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            method: GridMethodName::Kriging,
+            cell_m: 0.02,
+            half_size_m: 10.0,
+            hazcam: false,
+            ply: false,
+        }
+    }
+}
+
+/// Attitude model of `[predict]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelName {
+    /// Seed 002's four corner wheels.
+    #[default]
+    FourWheel,
+    /// Six-wheel rocker-bogie.
+    RockerBogie,
+}
+
+/// `[predict]`: the sleep-site search on the last station's DEM.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictSection {
+    /// Run the stage.
+    pub enabled: bool,
+    /// Limits file (TOML of `roverloc predict --limits`), resolved against the mission file;
+    /// `None`: seed 002's limits.
+    pub limits: Option<PathBuf>,
+    /// Model of the full search.
+    pub model: ModelName,
+    /// Ranked sites.
+    pub top_k: usize,
+    /// Re-check the ranked sites with the rocker-bogie model.
+    pub verify_rocker_bogie: bool,
+}
+
+impl Default for PredictSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            limits: None,
+            model: ModelName::FourWheel,
+            top_k: 5,
+            verify_rocker_bogie: true,
+        }
+    }
+}
+
+/// `[report]`: `report.html`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReportSection {
+    /// Write the report.
+    pub enabled: bool,
+    /// Title (default: the data set's name).
+    pub title: Option<String>,
+}
+
+impl Default for ReportSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            title: None,
+        }
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MissionFile {
@@ -99,11 +228,11 @@ struct MissionFile {
     #[serde(default)]
     localize: LocalizeSection,
     #[serde(default)]
-    terrain: toml::Table,
+    terrain: TerrainSection,
     #[serde(default)]
-    predict: toml::Table,
+    predict: PredictSection,
     #[serde(default)]
-    report: toml::Table,
+    report: ReportSection,
 }
 
 fn one() -> u32 {
@@ -123,12 +252,12 @@ pub struct Mission {
     pub pipeline: PipelineArgs,
     /// Localization options.
     pub localize: LocalizeSection,
-    /// `[terrain]`, for the terrain stage.
-    pub terrain: toml::Table,
-    /// `[predict]`, for the prediction stage.
-    pub predict: toml::Table,
-    /// `[report]`, for the report stage.
-    pub report: toml::Table,
+    /// `[terrain]`.
+    pub terrain: TerrainSection,
+    /// `[predict]` (the limits path resolved).
+    pub predict: PredictSection,
+    /// `[report]`.
+    pub report: ReportSection,
 }
 
 /// The mission-file version read here.
@@ -219,6 +348,25 @@ impl Mission {
             return Err(bad("dataset", "empty path".into()));
         }
         check_pipeline(&f.pipeline).map_err(|(field, what)| bad(field, what))?;
+        let t = &f.terrain;
+        if !(t.cell_m.is_finite() && t.cell_m > 0.0 && t.cell_m <= 1.0) {
+            return Err(bad(
+                "terrain.cell_m",
+                format!("must be in (0, 1] m (got {})", t.cell_m),
+            ));
+        }
+        if !(t.half_size_m.is_finite()
+            && t.half_size_m >= 10.0 * t.cell_m
+            && t.half_size_m <= 100.0)
+        {
+            return Err(bad(
+                "terrain.half_size_m",
+                format!("must be in [10·cell_m, 100] m (got {})", t.half_size_m),
+            ));
+        }
+        if f.predict.top_k == 0 {
+            return Err(bad("predict.top_k", "must be at least 1".into()));
+        }
         let base = path.parent().unwrap_or(Path::new(""));
         let out = match (out, &f.out) {
             (Some(o), _) => o.to_path_buf(),
@@ -237,7 +385,10 @@ impl Mission {
             pipeline: f.pipeline,
             localize: f.localize,
             terrain: f.terrain,
-            predict: f.predict,
+            predict: PredictSection {
+                limits: f.predict.limits.map(|l| base.join(l)),
+                ..f.predict
+            },
             report: f.report,
         })
     }
@@ -312,10 +463,20 @@ mod tests {
     }
 
     #[test]
-    fn reserved_sections_are_accepted() {
-        let m = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\nresolution_m = 0.02\n[report]\n")
+    fn stage_sections_are_typed_and_checked() {
+        let m = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\ncell_m = 0.05\n[predict]\nlimits = \"l.toml\"\n[report]\n")
             .unwrap();
-        assert_eq!(m.terrain["resolution_m"].as_float(), Some(0.02));
-        assert!(m.predict.is_empty() && m.report.is_empty());
+        assert_eq!(m.terrain.cell_m, 0.05);
+        assert_eq!(m.terrain.method, GridMethodName::Kriging);
+        assert_eq!(m.predict.limits.as_deref(), Some(Path::new("m/l.toml")));
+        assert_eq!(m.report, ReportSection::default());
+        let e = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\nresolution_m = 0.02\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("resolution_m") && e.contains("line 4"), "{e}");
+        let e = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\ncell_m = -1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("terrain.cell_m"), "{e}");
     }
 }

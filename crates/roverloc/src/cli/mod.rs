@@ -1,6 +1,7 @@
 //! Subcommands of the `roverloc` binary, one module each, plus shared output helpers.
 
 pub mod adjust;
+pub mod attitude_eval;
 pub mod ba;
 pub mod bench_match_sim;
 pub mod bench_pnp;
@@ -16,6 +17,7 @@ pub mod matching;
 pub mod mission;
 pub mod output;
 pub mod predict;
+pub mod report;
 pub mod rig;
 pub mod run;
 pub mod runner;
@@ -25,3 +27,4 @@ pub mod stages;
 pub mod station;
 pub mod stereo;
 pub mod terrain;
+pub mod truth_eval;

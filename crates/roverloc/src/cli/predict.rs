@@ -261,7 +261,7 @@ fn parse_from(s: &str) -> Result<(f64, f64, f64)> {
     Ok((v[0], v[1], v[2].to_radians()))
 }
 
-fn load_limits(path: Option<&Path>) -> Result<Limits> {
+pub fn load_limits(path: Option<&Path>) -> Result<Limits> {
     let Some(p) = path else {
         return Ok(Limits::default());
     };
@@ -280,22 +280,53 @@ fn load_limits(path: Option<&Path>) -> Result<Limits> {
     })
 }
 
-fn run_search(
-    args: &PredictArgs,
+/// What the site search needs besides the DEM and the rover.
+#[derive(Debug, Clone)]
+pub struct SiteSearchRequest {
+    /// The limits as configured (reported back in `sites.json`).
+    pub limits: Limits,
+    /// Where they came from, for error messages.
+    pub limits_source: String,
+    /// Current pose `(x, y, yaw)`, world metres and radians.
+    pub start: (f64, f64, f64),
+    /// Model of the full search.
+    pub model: ModelArg,
+    /// Ranked sites wanted.
+    pub top_k: usize,
+    /// Re-check the ranked sites with the rocker-bogie model.
+    pub verify_rocker_bogie: bool,
+}
+
+/// What [`site_search`] found, and the files to write.
+pub struct SiteSearchOutput {
+    /// `(name, bytes)` of the output files: the rasters, `map.png`, `sites.json`.
+    pub files: Vec<(&'static str, Vec<u8>)>,
+    /// The `sites.json` object.
+    pub summary: serde_json::Value,
+    /// The ranking (sites with attitude, margins and paths).
+    pub ranking: roverloc_terrain::sites::rank::Ranking,
+}
+
+/// The search form of `roverloc predict` as a function (also the mission's `predict`
+/// stage): full search, ranking, and the bytes of the rasters, `map.png` and `sites.json`
+/// (module doc) for the folder `dir` (named in `sites.json`); nothing is written.
+///
+/// # Errors
+/// Bad limits, a rover that does not fit the DEM, encoder failures.
+pub fn site_search(
     dem: &Dem,
     geom: &RoverGeometry,
-    from: &str,
-    t0: Instant,
-) -> Result<ExitCode> {
-    let start = parse_from(from)?;
-    let limits_cfg = load_limits(args.limits.as_deref())?;
-    let limits = limits_cfg.validate().with_context(|| {
-        args.limits
-            .as_ref()
-            .map_or("default limits".into(), |p| p.display().to_string())
-    })?;
+    req: &SiteSearchRequest,
+    dir: &Path,
+) -> Result<SiteSearchOutput> {
+    let t0 = Instant::now();
+    let start = req.start;
+    let limits_cfg = req.limits.clone();
+    let limits = limits_cfg
+        .validate()
+        .with_context(|| req.limits_source.clone())?;
     let opts = SearchOptions {
-        model: match args.model {
+        model: match req.model {
             ModelArg::FourWheel => Model::FourWheel,
             ModelArg::RockerBogie => Model::RockerBogie,
         },
@@ -305,8 +336,8 @@ fn run_search(
     let res = search(dem, geom, &limits, &opts).context("site search")?;
     let search_s = t_search.elapsed().as_secs_f64();
     let rank_opts = RankOptions {
-        k: args.top_k,
-        verify_rocker_bogie: args.verify_rocker_bogie,
+        k: req.top_k,
+        verify_rocker_bogie: req.verify_rocker_bogie,
         path: roverloc_terrain::sites::path::PathOptions {
             max_slope: limits.max_slope,
             max_roughness: limits.max_roughness,
@@ -345,8 +376,7 @@ fn run_search(
             if c.is_finite() { c as f32 } else { f32::NAN }
         })
         .collect();
-    let dir = &args.out;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut files = vec![];
     for (name, band) in [
         ("feasible_headings.tif", &feas),
         ("best_yaw_deg.tif", &yaw),
@@ -357,7 +387,7 @@ fn run_search(
         ("roughness_m.tif", &res.plane.roughness),
         ("path_cost_m.tif", &cost),
     ] {
-        write_atomic(&dir.join(name), &encode_band(dem, band)?)?;
+        files.push((name, encode_band(dem, band)?));
     }
 
     // Map.
@@ -397,7 +427,7 @@ fn run_search(
     let s0 = px(start.0, start.1);
     map.disc(s0[0], s0[1], rad * 2.0, [40, 90, 240]);
     let png = map.to_png().map_err(anyhow::Error::msg)?;
-    write_atomic(&dir.join("map.png"), &png)?;
+    files.push(("map.png", png));
 
     let deg = |r: f64| r.to_degrees();
     let sites: Vec<_> = ranking
@@ -445,22 +475,61 @@ fn run_search(
         "time_s": t0.elapsed().as_secs_f64(),
         "output": dir.display().to_string(),
     });
-    write_atomic(
-        &dir.join("sites.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+    files.push((
+        "sites.json",
+        (serde_json::to_string_pretty(&summary)? + "\n").into_bytes(),
+    ));
+    Ok(SiteSearchOutput {
+        files,
+        summary,
+        ranking,
+    })
+}
+
+fn run_search(
+    args: &PredictArgs,
+    dem: &Dem,
+    geom: &RoverGeometry,
+    from: &str,
+    t0: Instant,
+) -> Result<ExitCode> {
+    let req = SiteSearchRequest {
+        limits: load_limits(args.limits.as_deref())?,
+        limits_source: args
+            .limits
+            .as_ref()
+            .map_or("default limits".into(), |p| p.display().to_string()),
+        start: parse_from(from)?,
+        model: args.model,
+        top_k: args.top_k,
+        verify_rocker_bogie: args.verify_rocker_bogie,
+    };
+    let dir = &args.out;
+    let SiteSearchOutput {
+        files,
+        mut summary,
+        ranking,
+        ..
+    } = site_search(dem, geom, &req, dir)?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (name, bytes) in &files {
+        write_atomic(&dir.join(name), bytes)?;
+    }
+    summary["time_s"] = json!(t0.elapsed().as_secs_f64());
+    let deg = |r: f64| r.to_degrees();
+    let feasible_cells = summary["cells"]["feasible"].as_u64().unwrap_or(0);
+    let search_s = summary["search_s"].as_f64().unwrap_or(f64::NAN);
     if args.json {
         let mut short = summary.clone();
         short["sites"] = json!(ranking.sites.len());
         outln!("{short}");
     } else {
         outln!(
-            "{} × {} cells × {} headings: {} feasible cells ({} poses) in {search_s:.3} s",
+            "{} × {} cells × {} headings: {feasible_cells} feasible cells ({} poses) in {search_s:.3} s",
             dem.rows(),
             dem.cols(),
-            res.headings.len(),
-            count(CellStatus::Feasible),
-            res.feasible_poses()
+            summary["headings"],
+            summary["feasible_poses"]
         );
         for s in &ranking.sites {
             outln!(

@@ -24,6 +24,7 @@ use serde_json::Value;
 
 use super::mission::Mission;
 use super::output::write_atomic;
+use super::report::{ReportExtras, write_report};
 use super::stages::{Completion, RunOptions, run_mission};
 
 /// Arguments of `roverloc run`.
@@ -69,6 +70,25 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             progress: !args.json,
         },
     )?;
+    let mut r = r;
+    if m.report.enabled {
+        let extras = ReportExtras {
+            title: m.report.title.clone(),
+            ..Default::default()
+        };
+        let t0 = std::time::Instant::now();
+        match write_report(&m.out, &r.summary, &r, &extras) {
+            Ok(p) => r.summary["report"] = serde_json::json!(p.display().to_string()),
+            Err(e) => {
+                let msg = format!("report: {e:#}");
+                tracing::warn!("{msg}");
+                if let Some(w) = r.summary["warnings"].as_array_mut() {
+                    w.push(msg.into());
+                }
+            }
+        }
+        r.summary["timings_s"]["stages"]["report"] = serde_json::json!(t0.elapsed().as_secs_f64());
+    }
     write_summary(&m.out, &r.summary)?;
     let s = &r.summary;
     if args.json {
@@ -121,6 +141,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             outln!("warning: {}", w.as_str().unwrap_or_default());
         }
         outln!("wrote {}", m.out.join("summary.json").display());
+        if let Some(p) = s["report"].as_str() {
+            outln!("wrote {p}");
+        }
     }
     if let Completion::Nothing(why) = &r.completion {
         eprintln!("error: {why}");

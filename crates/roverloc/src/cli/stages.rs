@@ -29,21 +29,54 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use nalgebra::Matrix6;
 use roverloc_data::{Dataset, Station};
+use roverloc_geom::lie::Se3;
+use roverloc_geom::rover::PoseSpec;
 use roverloc_nav::pipeline::{localize_traverse, process_station};
 use roverloc_nav::station_products::StationProducts;
+use roverloc_nav::terrain::{TerrainOptions, station_terrain};
+use roverloc_terrain::gridding::GridOptions;
+use roverloc_terrain::io::geotiff::read_dem;
+use roverloc_terrain::settle::{RoverGeometry, SuspensionOptions};
 use serde_json::{Value, json};
 
 use super::localize::{evaluate_traverse, traverse_json, tum};
-use super::mission::{Anchor, Mission};
+use super::mission::{Anchor, Mission, ModelName};
 use super::output::write_atomic;
+use super::predict::{ModelArg, SiteSearchRequest, load_limits, site_search};
 use super::runner::{Fingerprint, Outcome, Output, Runner, Unit, read_cbor, read_json};
 use super::station::{station_json, tie_points_csv};
+use super::terrain::{product_files, terrain_json};
 
 /// Format versions of the stages' outputs (enter the fingerprints).
 const ADJUST_VERSION: u32 = 1;
 const LOCALIZE_VERSION: u32 = 1;
+const TERRAIN_VERSION: u32 = 1;
+const PREDICT_VERSION: u32 = 1;
 const ADJUST_OUTPUTS: [&str; 3] = ["adjustment.json", "tie_points.csv", "station.cbor"];
+/// Outputs of `terrain` (plus `points.ply` with `[terrain] ply = true`).
+const TERRAIN_OUTPUTS: [&str; 6] = [
+    "terrain.json",
+    "dem.tif",
+    "dem_sigma.tif",
+    "dom.tif",
+    "dom.png",
+    "hillshade.png",
+];
+/// Outputs of `predict` (in `OUT/sites/`).
+const PREDICT_OUTPUTS: [&str; 10] = [
+    "sites.json",
+    "map.png",
+    "feasible_headings.tif",
+    "best_yaw_deg.tif",
+    "pitch_deg.tif",
+    "roll_deg.tif",
+    "clearance_m.tif",
+    "slope_deg.tif",
+    "roughness_m.tif",
+    "path_cost_m.tif",
+];
 const LOCALIZE_OUTPUTS: [&str; 3] = [
     "localization.json",
     "trajectory_wtls.tum",
@@ -87,11 +120,23 @@ pub struct MissionRun {
     pub summary: Value,
     /// How far it got.
     pub completion: Completion,
+    /// The stations that adjusted, in traverse order, with their localized pose (world)
+    /// when the traverse was localized.
+    pub stations: Vec<(Station, Option<Se3>)>,
+    /// Their station DEMs (`OUT/stations/NNN/dem.tif`, σ beside it), when the terrain stage
+    /// made one.
+    pub dems: Vec<Option<PathBuf>>,
+    /// The site search's folder (`OUT/sites`), when it ran.
+    pub sites_dir: Option<PathBuf>,
+    /// The terrain stage's gridding method (`[terrain] method`).
+    pub terrain_method: String,
 }
 
 /// A station whose adjustment is available.
 struct Adjusted {
     folder: String,
+    /// `NNN`, its output folder under `OUT/stations/`.
+    dir_name: String,
     station: Station,
     products: StationProducts,
     json: Value,
@@ -176,6 +221,7 @@ fn adjust(
     }
     Ok(Adjusted {
         folder: ds.manifest.stations[k].clone(),
+        dir_name: format!("{k:03}"),
         products: read_cbor(&unit.output("station.cbor"))?,
         json: read_json(&unit.output("adjustment.json"))?,
         station,
@@ -240,6 +286,157 @@ fn localize(
         bail!("{e}");
     }
     read_json(&unit.output("localization.json"))
+}
+
+/// `[terrain]` as terrain options with the station placed at `T_world_rover` (covariance
+/// `cov`: its effect on the heights enters σ).
+fn terrain_options(m: &Mission, T_world_rover: Se3, cov: Option<Matrix6<f64>>) -> TerrainOptions {
+    let t = &m.terrain;
+    TerrainOptions {
+        cell_m: t.cell_m,
+        half_size_m: t.half_size_m,
+        max_range_m: t.half_size_m,
+        include_hazcam: t.hazcam,
+        keep_points: t.ply,
+        T_world_rover: Some(T_world_rover),
+        T_world_rover_covariance: cov,
+        grid: GridOptions {
+            method: t.method.method(),
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
+/// A pose of `localization.json`'s `stations[k]` and its 6 × 6 covariance.
+fn localized_pose(loc: &Value, k: usize) -> Option<(Se3, Option<Matrix6<f64>>)> {
+    let s = &loc["stations"][k];
+    let spec: PoseSpec = serde_json::from_value(s["T_world_rover"].clone()).ok()?;
+    let T = spec.to_se3()?;
+    let rows: Option<Vec<Vec<f64>>> = serde_json::from_value(s["covariance"].clone()).ok();
+    let cov = rows
+        .filter(|r| r.len() == 6 && r.iter().all(|row| row.len() == 6))
+        .map(|r| Matrix6::from_fn(|i, j| r[i][j]))
+        .filter(|c| c.iter().all(|v| v.is_finite()));
+    Some((T, cov))
+}
+
+/// The `terrain` stage of one adjusted station placed at its localized pose; returns the
+/// path of its `dem.tif` and the unit's fingerprint.
+fn terrain(
+    ds: &Dataset,
+    g: &Adjusted,
+    pose: (Se3, Option<Matrix6<f64>>),
+    m: &Mission,
+    runner: &mut Runner,
+) -> Result<(PathBuf, String)> {
+    let dir = m.out.join("stations").join(&g.dir_name);
+    let mut outputs = TERRAIN_OUTPUTS.to_vec();
+    if m.terrain.ply {
+        outputs.push("points.ply");
+    }
+    let unit = Unit {
+        stage: "terrain",
+        label: format!("station {}", g.dir_name),
+        dir,
+        outputs,
+        fingerprint: Fingerprint::new("terrain", TERRAIN_VERSION)
+            .json("terrain", &m.terrain)?
+            .text("adjust", &g.fingerprint)
+            .json("T_world_rover", &PoseSpec::from_se3(&pose.0))?
+            .json("covariance", &pose.1.map(|c| c.as_slice().to_vec()))?
+            .finish(),
+    };
+    let opts = terrain_options(m, pose.0, pose.1);
+    let ply = m.terrain.ply;
+    let method = m.terrain.method.method();
+    let outcome = runner.run(&unit, || {
+        let t = station_terrain(&g.station, &ds.rig, Some(&g.products.adjustment), &opts)?;
+        let mut out = vec![Output::json("terrain.json", &terrain_json(&t, method))?];
+        for (name, bytes) in product_files(&t)? {
+            if name != "points.ply" || ply {
+                out.push(Output::new(name, bytes));
+            }
+        }
+        Ok(out)
+    });
+    if let Outcome::Failed(e) = outcome {
+        bail!("{e}");
+    }
+    Ok((unit.output("dem.tif"), unit.fingerprint))
+}
+
+/// The `predict` stage: the site search on `dem` from the rover's pose `T_world_rover`.
+fn predict(
+    ds: &Dataset,
+    dem_path: &Path,
+    terrain_fingerprint: &str,
+    T_world_rover: &Se3,
+    m: &Mission,
+    runner: &mut Runner,
+) -> Result<PathBuf> {
+    let dir = m.out.join("sites");
+    let p = &m.predict;
+    let mut f = Fingerprint::new("predict", PREDICT_VERSION)
+        .json("predict", p)?
+        .file("rig", &ds.root.join(&ds.manifest.rig))?
+        .text("terrain", terrain_fingerprint)
+        .json("T_world_rover", &PoseSpec::from_se3(T_world_rover))?;
+    if let Some(l) = &p.limits {
+        f = f.file("limits", l)?;
+    }
+    let unit = Unit {
+        stage: "predict",
+        label: "last station".into(),
+        dir: dir.clone(),
+        outputs: PREDICT_OUTPUTS.to_vec(),
+        fingerprint: f.finish(),
+    };
+    let outcome = runner.run(&unit, || {
+        let dem = read_dem(dem_path, Some(&dem_path.with_file_name("dem_sigma.tif")))
+            .with_context(|| format!("cannot read the DEM {}", dem_path.display()))?;
+        let geom = RoverGeometry::from_model(&ds.rig, &SuspensionOptions::default())
+            .context("rover geometry of the rig")?;
+        let (yaw, _, _) = ypr(&T_world_rover.r());
+        let req = SiteSearchRequest {
+            limits: load_limits(p.limits.as_deref())?,
+            limits_source: p
+                .limits
+                .as_ref()
+                .map_or("default limits".into(), |l| l.display().to_string()),
+            start: (
+                T_world_rover.translation.x,
+                T_world_rover.translation.y,
+                yaw,
+            ),
+            model: match p.model {
+                ModelName::FourWheel => ModelArg::FourWheel,
+                ModelName::RockerBogie => ModelArg::RockerBogie,
+            },
+            top_k: p.top_k,
+            verify_rocker_bogie: p.verify_rocker_bogie,
+        };
+        let found = site_search(&dem, &geom, &req, &dir)?;
+        Ok(found
+            .files
+            .into_iter()
+            .map(|(name, bytes)| Output::new(name, bytes))
+            .collect())
+    });
+    if let Outcome::Failed(e) = outcome {
+        bail!("{e}");
+    }
+    Ok(dir)
+}
+
+/// `(yaw, pitch, roll)` of `R = Rz(yaw)·Ry(pitch)·Rx(roll)`.
+pub fn ypr(r: &nalgebra::Matrix3<f64>) -> (f64, f64, f64) {
+    let pitch = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
+    (
+        r[(1, 0)].atan2(r[(0, 0)]),
+        pitch,
+        r[(2, 1)].atan2(r[(2, 2)]),
+    )
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -312,7 +509,61 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
         }
         runner.end_stage();
     }
-    // Extension points: terrain (per station), predict (last station), report (module doc).
+    // Terrain per localized station, at its localized pose.
+    let mut dems: Vec<Option<PathBuf>> = vec![None; good.len()];
+    let mut terrain_fps: Vec<Option<String>> = vec![None; good.len()];
+    let poses: Vec<Option<(Se3, Option<Matrix6<f64>>)>> =
+        (0..good.len()).map(|j| localized_pose(&loc, j)).collect();
+    if m.terrain.enabled && !loc.is_null() {
+        runner.begin_stage("terrain", good.len());
+        for (j, g) in good.iter().enumerate() {
+            let Some(pose) = poses[j] else { continue };
+            match terrain(&ds, g, pose, m, &mut runner) {
+                Ok((dem, fp)) => {
+                    dems[j] = Some(dem);
+                    terrain_fps[j] = Some(fp);
+                }
+                Err(e) => {
+                    let msg = format!("station {}: terrain failed: {e:#}", g.folder);
+                    tracing::warn!("{msg}");
+                    warnings.push(msg);
+                    failed.push(
+                        json!({"station": g.folder, "stage": "terrain", "error": format!("{e:#}")}),
+                    );
+                    if completion == Completion::Complete {
+                        completion = Completion::Partial;
+                    }
+                }
+            }
+        }
+        runner.end_stage();
+    }
+    // The site search on the last station's DEM.
+    let mut sites_dir = None;
+    if let (true, Some(j)) = (
+        m.predict.enabled,
+        (0..good.len()).rev().find(|&j| dems[j].is_some()),
+    ) && j + 1 == good.len()
+    {
+        runner.begin_stage("predict", 1);
+        let (dem, fp) = (dems[j].as_deref(), terrain_fps[j].as_deref());
+        let pose = poses[j].map(|p| p.0);
+        if let (Some(dem), Some(fp), Some(pose)) = (dem, fp, pose) {
+            match predict(&ds, dem, fp, &pose, m, &mut runner) {
+                Ok(d) => sites_dir = Some(d),
+                Err(e) => {
+                    let msg = format!("site search failed: {e:#}");
+                    tracing::warn!("{msg}");
+                    warnings.push(msg);
+                    failed.push(json!({"station": good[j].folder, "stage": "predict", "error": format!("{e:#}")}));
+                    if completion == Completion::Complete {
+                        completion = Completion::Partial;
+                    }
+                }
+            }
+        }
+        runner.end_stage();
+    }
     warnings.extend(
         loc["warnings"]
             .as_array()
@@ -325,11 +576,74 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
         &m.out.join("stations.json"),
         (serde_json::to_string_pretty(&stations)? + "\n").as_bytes(),
     )?;
-    let summary = summarize(&ds, m, &good, &loc, &runner, failed, warnings, &completion);
+    let mut summary = summarize(&ds, m, &good, &loc, &runner, failed, warnings, &completion);
+    summary["terrain"] = terrain_summary(&m.out, &good, &dems);
+    summary["sites"] = match &sites_dir {
+        Some(d) => sites_summary(d)?,
+        None => Value::Null,
+    };
     Ok(MissionRun {
         summary,
         completion,
+        stations: good
+            .into_iter()
+            .zip(&poses)
+            .map(|(g, p)| (g.station, p.map(|p| p.0)))
+            .collect(),
+        dems,
+        sites_dir,
+        terrain_method: serde_json::to_value(m.terrain.method)?
+            .as_str()
+            .unwrap_or_default()
+            .to_string(),
     })
+}
+
+/// `summary.terrain`: per station the DEM files and `terrain.json`'s headline numbers.
+fn terrain_summary(out: &Path, good: &[Adjusted], dems: &[Option<PathBuf>]) -> Value {
+    let rel = |p: &Path| p.strip_prefix(out).unwrap_or(p).display().to_string();
+    let stations: Vec<Value> = good
+        .iter()
+        .zip(dems)
+        .filter_map(|(g, d)| {
+            let d = d.as_ref()?;
+            let t: Value = read_json(&d.with_file_name("terrain.json")).unwrap_or(Value::Null);
+            Some(json!({
+                "station": g.folder,
+                "dem": rel(d),
+                "method": t["method"],
+                "points": t["points"],
+                "grid": t["grid"],
+                "gridding": t["gridding"],
+                "timings_s": t["timings_s"],
+            }))
+        })
+        .collect();
+    if stations.is_empty() {
+        Value::Null
+    } else {
+        json!({ "stations": stations })
+    }
+}
+
+/// `summary.sites`: the search's counts and the ranked sites (from `sites.json`).
+fn sites_summary(dir: &Path) -> Result<Value> {
+    let s: Value = read_json(&dir.join("sites.json"))?;
+    Ok(json!({
+        "dir": "sites",
+        "model": s["model"],
+        "headings": s["headings"],
+        "cells": s["cells"],
+        "feasible_poses": s["feasible_poses"],
+        "candidates": s["candidates"],
+        "from": s["from"],
+        "top": s["sites"].as_array().map(|v| v.iter().map(|x| json!({
+            "rank": x["rank"], "x": x["x"], "y": x["y"], "yaw_deg": x["yaw_deg"],
+            "pitch_deg": x["pitch_deg"], "roll_deg": x["roll_deg"], "clearance_m": x["clearance_m"],
+            "margin_deg": x["margin_deg"], "path_cost_m": x["path_cost_m"],
+        })).collect::<Vec<_>>()),
+        "search_s": s["search_s"],
+    }))
 }
 
 /// The summary (`docs/FORMATS.md`, "summary.json"), from the persisted outputs only.
