@@ -124,7 +124,9 @@ fn demo_dataset(dir: &Path) -> PathBuf {
     let s = demo(dir, false);
     assert_eq!(counts(&s, "adjust"), (4, 0, 0));
     assert_eq!(counts(&s, "localize"), (1, 0, 0));
-    for k in ["adjust", "localize", "simulate"] {
+    assert_eq!(counts(&s, "terrain"), (4, 0, 0));
+    assert_eq!(counts(&s, "predict"), (1, 0, 0));
+    for k in ["adjust", "localize", "terrain", "predict", "simulate"] {
         assert!(s["timings_s"]["stages"][k].as_f64().unwrap() > 0.0, "{k}");
     }
     for k in [
@@ -136,9 +138,30 @@ fn demo_dataset(dir: &Path) -> PathBuf {
         "legs",
         "traverse",
         "warnings",
+        "dem_mae_mm_2_6m",
+        "attitude_prediction_rms_deg",
+        "terrain_errors",
+        "sites",
     ] {
         assert!(!s[k].is_null(), "{k} missing");
     }
+    // The terrain is scored against the truth; a tiny 256-px run still lands within cm.
+    let mae = s["dem_mae_mm_2_6m"].as_f64().unwrap();
+    assert!(mae > 0.0 && mae < 50.0, "{mae}");
+    assert!(s["attitude_prediction_rms_deg"]["pitch"].as_f64().unwrap() < 2.0);
+    for f in [
+        "report.html",
+        "sites/sites.json",
+        "stations/003/dem.tif",
+        "stations/003/hillshade.png",
+    ] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(
+        html.contains("Table IV") && html.contains("<svg"),
+        "report sections"
+    );
     assert!(s["relative_localization_error_pct"]["wtls"].is_number());
     assert_eq!(s["legs"].as_array().unwrap().len(), 3);
     assert!(dir.join("stations/003/station.cbor").is_file());
@@ -146,6 +169,8 @@ fn demo_dataset(dir: &Path) -> PathBuf {
     let again = demo(dir, true);
     assert_eq!(counts(&again, "adjust"), (0, 4, 0));
     assert_eq!(counts(&again, "localize"), (0, 1, 0));
+    assert_eq!(counts(&again, "terrain"), (0, 4, 0));
+    assert_eq!(counts(&again, "predict"), (0, 1, 0));
     assert_eq!(results(&again), results(&s));
     dir.join("dataset")
 }
@@ -164,11 +189,16 @@ fn run_resumes_reruns_what_changed_and_survives_bad_stations() {
     assert_eq!(first["completion"], "complete");
     assert_eq!(counts(&first, "adjust"), (4, 0, 0));
     assert_eq!(counts(&first, "localize"), (1, 0, 0));
+    assert_eq!(counts(&first, "terrain"), (4, 0, 0));
+    assert_eq!(counts(&first, "predict"), (1, 0, 0));
+    assert!(clean.join("out/report.html").is_file());
     let loc = std::fs::read(clean.join("out/localization.json")).unwrap();
     let (code, second) = run(&config);
     assert_eq!(code, Some(0));
     assert_eq!(counts(&second, "adjust"), (0, 4, 0));
     assert_eq!(counts(&second, "localize"), (0, 1, 0));
+    assert_eq!(counts(&second, "terrain"), (0, 4, 0));
+    assert_eq!(counts(&second, "predict"), (0, 1, 0));
     assert_eq!(second["stages"]["adjust"]["status"], "skipped");
     assert_eq!(results(&second), results(&first));
     assert_eq!(
@@ -186,6 +216,9 @@ fn run_resumes_reruns_what_changed_and_survives_bad_stations() {
     assert_eq!(code, Some(0), "{third}");
     assert_eq!(counts(&third, "adjust"), (1, 3, 0));
     assert_eq!(counts(&third, "localize"), (1, 0, 0));
+    // Its terrain reruns; the others' poses are unchanged, and so is the last DEM.
+    assert_eq!(counts(&third, "terrain"), (1, 3, 0));
+    assert_eq!(counts(&third, "predict"), (0, 1, 0));
     assert_eq!(results(&third), results(&first));
 
     // A localization option changes: only the traverse reruns.
