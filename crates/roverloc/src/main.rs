@@ -56,7 +56,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Run the main job on the built-in simulated rover traverse and write a summary.
+    /// Run the main job on the built-in simulated rover traverse: poses, terrain, sleep sites, summary.json and report.html.
     Demo(cli::demo::DemoArgs),
     /// Run the mission pipeline on a data set described by a mission file (resumable).
     Run(cli::run::RunArgs),
