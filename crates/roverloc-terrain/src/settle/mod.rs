@@ -63,12 +63,18 @@ pub struct SuspensionOptions {
     pub belly_half_width_m: f64,
     /// Belly bottom above the wheel contact plane on flat ground.
     pub belly_height_m: f64,
+    /// Contact-patch smoothing of the rocker-bogie wheel support: the DEM height under each
+    /// footprint sample is the σ-weighted Gaussian mean of the DEM cells within 2× this
+    /// scale (metres; 0: the bilinear DEM height, as the max of raw samples).
+    pub contact_smoothing_m: f64,
 }
 
 impl Default for SuspensionOptions {
     /// The built-in rover's chassis (assumed values, the same as the simulator's
     /// `Suspension::for_rover`): 0.15 m wide wheels, bogie pivot 0.10 m and rocker pivot
-    /// 0.20 m above the wheel centres, belly 1.0 m × 0.6 m, 0.25 m above the ground.
+    /// 0.20 m above the wheel centres, belly 1.0 m × 0.6 m, 0.25 m above the ground; no
+    /// contact-patch smoothing (on rocky ground it flattens real relief more than it
+    /// filters a stereo DEM's correlated error; it pays on DEMs with cell-scale white noise).
     fn default() -> Self {
         Self {
             wheel_width_m: 0.15,
@@ -78,6 +84,7 @@ impl Default for SuspensionOptions {
             belly_rear_m: 0.5,
             belly_half_width_m: 0.3,
             belly_height_m: 0.25,
+            contact_smoothing_m: 0.0,
         }
     }
 }
@@ -108,6 +115,9 @@ pub struct RoverGeometry {
     pub belly_half_width: f64,
     /// Belly bottom height above the contact plane.
     pub belly_height: f64,
+    /// Contact-patch smoothing scale of the wheel support, metres
+    /// ([`SuspensionOptions::contact_smoothing_m`]).
+    pub contact_smoothing: f64,
 }
 
 impl RoverGeometry {
@@ -139,7 +149,9 @@ impl RoverGeometry {
         ];
         if !(pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && o.bogie_pivot_above_m.is_finite()
-            && o.rocker_pivot_above_m.is_finite())
+            && o.rocker_pivot_above_m.is_finite()
+            && o.contact_smoothing_m.is_finite()
+            && o.contact_smoothing_m >= 0.0)
         {
             return Err(SettleError::Geometry(
                 "chassis options must be finite and the sizes positive",
@@ -175,6 +187,7 @@ impl RoverGeometry {
             belly_x: [-o.belly_rear_m, o.belly_front_m],
             belly_half_width: o.belly_half_width_m,
             belly_height: o.belly_height_m,
+            contact_smoothing: o.contact_smoothing_m,
         })
     }
 

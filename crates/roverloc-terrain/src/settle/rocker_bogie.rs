@@ -8,7 +8,13 @@
 //! Method: each wheel is a disc of radius r and width w; at a plan position its centre rests
 //! at the **lowest height that does not penetrate the terrain**,
 //! `z_c = max_{s, l} [h(p + s·fwd + l·lat) + √(r² − s²)]`, over samples of its footprint
-//! (`s` every DEM cell along the wheel, `l ∈ {−w/2, 0, w/2}`; h bilinear). Per side, in the
+//! (`s` every DEM cell along the wheel, `l ∈ {−w/2, 0, w/2}`). `h` is the *contact-patch
+//! height*: with [`super::SuspensionOptions::contact_smoothing_m`] `= ρ > 0`, the Gaussian
+//! (scale ρ), 1/σ²-weighted mean of the DEM cells within 2ρ of the sample (the local
+//! weighted least-squares fit of a constant; it reproduces linear ground exactly away from
+//! holes), with `ρ = 0` the bilinear DEM height. The max of raw noisy samples is biased up
+//! and as noisy as one sample; on a stereo DEM the high-frequency DEM error, not the model,
+//! dominates the attitude error (the demo's `attitude_prediction.error_budget`). Per side, in the
 //! vertical plane along the heading, the bogie (middle and rear wheels, pivot B) takes the
 //! angle of the line through its two wheel centres; the rocker (front wheel and B, body
 //! pivot P) the angle of the line from B to the front wheel; the differential sets the body
@@ -19,8 +25,8 @@
 //! here it runs on a DEM with holes and σ.
 //!
 //! σ of pitch and roll: the 2 × 6 Jacobian of the final pose step with respect to the six
-//! wheel support heights (central differences, 0.1 mm) times the σ of each support (the DEM
-//! σ at its supporting sample), cells independent.
+//! wheel support heights (central differences, 0.1 mm) times the σ of each support (the σ
+//! of the contact-patch height at its supporting sample), cells independent.
 //!
 //! Conventions: wheel order front-left, front-right, middle-left, middle-right, rear-left,
 //! rear-right; rocker angle: front wheel up relative to the body; bogie angle: middle wheel up
@@ -67,29 +73,76 @@ pub fn articulated_centres(
     out
 }
 
+/// The smallest σ a cell's weight assumes, metres (a σ of 0 would take all the weight).
+const SIGMA_FLOOR_M: f64 = 1e-4;
+
+/// Contact-patch height at plan `q`: the Gaussian (scale `rho`), 1/σ²-weighted mean of the
+/// DEM cells whose centres lie within `2 rho`, and its σ (`√Σ wₖ²σₖ²/Σ wₖ`, cells
+/// independent). Holes inside the window are skipped; `q` itself must have a bilinear
+/// height (so holes fail as without smoothing). `rho = 0`: the bilinear height and σ.
+fn patch_height(dem: &Dem, q: Vector2<f64>, rho: f64) -> Option<(f64, Option<f64>)> {
+    let h0 = dem.sample(q.x, q.y)?;
+    if rho <= 0.0 {
+        return Some((h0, dem.sample_sigma(q.x, q.y)));
+    }
+    let (gr, gc) = dem.grid_coords(q.x, q.y);
+    let reach = 2.0 * rho / dem.cell();
+    let (r0, r1) = ((gr - reach).ceil().max(0.0), (gr + reach).floor());
+    let (c0, c1) = ((gc - reach).ceil().max(0.0), (gc + reach).floor());
+    let (r1, c1) = (
+        (r1 as usize).min(dem.rows() - 1),
+        (c1 as usize).min(dem.cols() - 1),
+    );
+    let inv2 = 0.5 / (rho / dem.cell()).powi(2);
+    let sig = dem.sigma();
+    let (mut sw, mut swh, mut sw2s2) = (0.0, 0.0, 0.0);
+    for r in r0 as usize..=r1 {
+        for c in c0 as usize..=c1 {
+            let h = f64::from(dem.at(r, c));
+            if !h.is_finite() {
+                continue;
+            }
+            let d2 = (r as f64 - gr).powi(2) + (c as f64 - gc).powi(2);
+            if d2 > reach * reach {
+                continue;
+            }
+            let s = sig.map_or(1.0, |s| f64::from(s[r * dem.cols() + c]));
+            let s = if s.is_finite() { s.max(SIGMA_FLOOR_M) } else { 1.0 };
+            let w = (-d2 * inv2).exp() / (s * s);
+            sw += w;
+            swh += w * h;
+            sw2s2 += w * w * s * s;
+        }
+    }
+    if sw <= 0.0 {
+        return Some((h0, dem.sample_sigma(q.x, q.y)));
+    }
+    Some((swh / sw, sig.map(|_| sw2s2.sqrt() / sw)))
+}
+
 /// Resting height of a wheel centre at plan `p` and the σ of the DEM at its support.
 fn wheel_support(
     dem: &Dem,
     p: Vector2<f64>,
     fwd: Vector2<f64>,
-    radius: f64,
-    width: f64,
+    geom: &RoverGeometry,
 ) -> Option<(f64, Option<f64>)> {
+    let (radius, width) = (geom.wheel_radius, geom.wheel_width);
     let lat = Vector2::new(-fwd.y, fwd.x);
     let n = (((2.0 * radius) / dem.cell()).ceil() as usize).max(4) | 1;
-    let mut best = (f64::NEG_INFINITY, Vector2::zeros());
+    let mut best = (f64::NEG_INFINITY, None);
     for a in 0..n {
         let s = radius * (2.0 * a as f64 / (n - 1) as f64 - 1.0);
         let lift = (radius * radius - s * s).max(0.0).sqrt();
         for l in [-0.5 * width, 0.0, 0.5 * width] {
             let q = p + s * fwd + l * lat;
-            let z = dem.sample(q.x, q.y)? + lift;
-            if z > best.0 {
-                best = (z, q);
+            let (h, sg) = patch_height(dem, q, geom.contact_smoothing)?;
+            if h + lift > best.0 {
+                best = (h + lift, sg);
             }
         }
     }
-    Some((best.0, dem.sample_sigma(best.1.x, best.1.y)))
+    Some(best)
 }
 
 /// One pose step: `(pitch, roll, mean pivot height, rocker, bogie)` from the wheels' along-
@@ -171,7 +224,7 @@ pub fn predict_rocker_bogie(
         let centres = place(rocker, bogie, pitch, roll, tz);
         for k in 0..6 {
             let p = Vector2::new(centres[k].x, centres[k].y);
-            let (s, sg) = wheel_support(dem, p, fwd, geom.wheel_radius, geom.wheel_width)
+            let (s, sg) = wheel_support(dem, p, fwd, geom)
                 .ok_or(SettleError::WheelOffDem { wheel: k })?;
             support[k] = s;
             sigma[k] = sg;
@@ -195,7 +248,7 @@ pub fn predict_rocker_bogie(
     let mut residual: f64 = 0.0;
     for k in 0..6 {
         let p = Vector2::new(centres[k].x, centres[k].y);
-        let (s, _) = wheel_support(dem, p, fwd, geom.wheel_radius, geom.wheel_width)
+        let (s, _) = wheel_support(dem, p, fwd, geom)
             .ok_or(SettleError::WheelOffDem { wheel: k })?;
         residual = residual.max((-centres[k].z - s).abs());
     }
@@ -254,6 +307,78 @@ mod tests {
     use crate::dem::Georef;
     use crate::settle::SuspensionOptions;
     use roverloc_geom::rover::RoverModel;
+
+    fn noisy_plane(sigma: f64, seed: u64) -> (Dem, Dem) {
+        use rand::rngs::StdRng;
+        use rand::{RngExt, SeedableRng};
+        let g = Georef {
+            north_edge: 3.0,
+            west_edge: -3.0,
+            cell: 0.02,
+        };
+        let plane = |x: f64, y: f64| 0.5 + 0.07 * x - 0.04 * y + 0.01 * (1.3 * x).sin();
+        let clean = Dem::from_fn(300, 300, g, |x, y| Some(plane(x, y))).unwrap();
+        let mut rng = StdRng::seed_from_u64(seed);
+        // Box–Muller normals.
+        let mut normal = || {
+            let (u, v): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        };
+        let e: Vec<f32> = clean
+            .elevation()
+            .iter()
+            .map(|h| (f64::from(*h) + sigma * normal()) as f32)
+            .collect();
+        let sig = vec![sigma as f32; e.len()];
+        let noisy = Dem::new(300, 300, g, e).unwrap().with_sigma(sig).unwrap();
+        (clean, noisy)
+    }
+
+    #[test]
+    fn contact_patch_smoothing_keeps_smooth_ground_and_filters_dem_noise() {
+        let raw =
+            RoverGeometry::from_model(&RoverModel::yutu2_like(), &SuspensionOptions::default())
+                .unwrap();
+        let smooth = RoverGeometry {
+            contact_smoothing: 0.04,
+            ..raw.clone()
+        };
+        let (clean, noisy) = noisy_plane(0.005, 11);
+        // Smooth ground: the patch mean of a near-linear surface is its value; both supports
+        // give the same attitude (≪ 0.01°).
+        let (mut e_raw, mut e_smooth, mut z_smooth) = (0.0, 0.0, 0.0);
+        let n = 40;
+        for k in 0..n {
+            let a = k as f64 * 0.7;
+            let (x, y, yaw) = (0.8 * a.cos(), 0.8 * (1.3 * a).sin(), a);
+            let t = predict_rocker_bogie(&clean, &raw, x, y, yaw, 4).unwrap();
+            let ts = predict_rocker_bogie(&clean, &smooth, x, y, yaw, 4).unwrap();
+            assert!((t.pitch - ts.pitch).abs() < 2e-4 && (t.roll - ts.roll).abs() < 2e-4);
+            let pr = predict_rocker_bogie(&noisy, &raw, x, y, yaw, 4).unwrap();
+            let ps = predict_rocker_bogie(&noisy, &smooth, x, y, yaw, 4).unwrap();
+            e_raw += (pr.pitch - t.pitch).powi(2) + (pr.roll - t.roll).powi(2);
+            e_smooth += (ps.pitch - t.pitch).powi(2) + (ps.roll - t.roll).powi(2);
+            // The propagated σ follows the error it describes.
+            let sp = ps.sigma_pitch.unwrap().hypot(ps.sigma_roll.unwrap());
+            z_smooth += ((ps.pitch - t.pitch).powi(2) + (ps.roll - t.roll).powi(2)) / (sp * sp);
+        }
+        // 5 mm white DEM noise: the σ-weighted patch halves the attitude error at least.
+        assert!(e_smooth < 0.25 * e_raw, "{e_smooth} {e_raw}");
+        let z = (z_smooth / n as f64).sqrt();
+        assert!(z > 0.3 && z < 3.0, "{z}");
+        // A hole under a wheel still fails with smoothing.
+        let mut e = noisy.elevation().to_vec();
+        for r in 0..300 {
+            for c in 0..150 {
+                e[r * 300 + c] = f32::NAN;
+            }
+        }
+        let holed = Dem::new(300, 300, noisy.georef(), e).unwrap();
+        assert!(matches!(
+            predict_rocker_bogie(&holed, &smooth, 0.0, 0.0, 0.0, 4),
+            Err(SettleError::WheelOffDem { .. })
+        ));
+    }
 
     #[test]
     fn a_bump_under_the_front_left_wheel() {

@@ -20,6 +20,7 @@ use roverloc_geom::rover::RoverModel;
 use roverloc_nav::terrain::{BandError, DEFAULT_BANDS, terrain_errors};
 use roverloc_sim::rover::Suspension;
 use roverloc_sim::terrain::HeightField;
+use roverloc_terrain::dem::Dem;
 use roverloc_terrain::io::geotiff::read_dem;
 use roverloc_terrain::settle::clearance::default_half_window;
 use roverloc_terrain::settle::{RoverGeometry, SuspensionOptions};
@@ -175,19 +176,51 @@ pub fn evaluate(
             poses,
             seed,
         };
+        let budget = BudgetDems::new(&dem, &field)?;
+        let rbp = |dem| Predictor {
+            dem,
+            model: AttitudeModel::RockerBogie,
+        };
         let preds = [
-            Predictor {
-                dem: &dem,
-                model: AttitudeModel::RockerBogie,
-            },
+            rbp(&dem),
             Predictor {
                 dem: &dem,
                 model: AttitudeModel::FourWheel,
             },
+            rbp(&budget.truth_grid),
+            rbp(&budget.truth_grid_holes),
+            rbp(&budget.truth_plus_low),
+            rbp(&budget.truth_plus_high),
+            rbp(&budget.truth_plus_fine),
+            rbp(&budget.truth_plus_mid),
         ];
-        let mut s = compare_attitude(&field, &susp, &geom, hw, &preds, &sampling);
-        let four: AttitudeStats = s.pop().unwrap_or_default();
-        let rb: AttitudeStats = s.pop().unwrap_or_default();
+        let s = compare_attitude(&field, &susp, &geom, hw, &preds, &sampling);
+        let names = [
+            "rocker_bogie",
+            "four_wheel",
+            "truth_on_grid",
+            "truth_on_grid_with_holes",
+            "truth_plus_low_freq_dem_error",
+            "truth_plus_high_freq_dem_error",
+            "truth_plus_fine_dem_error",
+            "truth_plus_mid_freq_dem_error",
+        ];
+        let centre = sampling.centre;
+        let mut error_budget = serde_json::Map::new();
+        error_budget.insert(
+            "about".into(),
+            json!(BUDGET_ABOUT),
+        );
+        for (name, st) in names.iter().zip(&s).skip(2) {
+            let mut o = st.json();
+            o["by_range"] = by_range(st, centre);
+            error_budget.insert((*name).into(), o);
+        }
+        let mut s = s.into_iter();
+        let rb: AttitudeStats = s.next().unwrap_or_default();
+        let four: AttitudeStats = s.next().unwrap_or_default();
+        let mut rb_json = rb.json();
+        rb_json["by_range"] = by_range(&rb, centre);
         keys.push((
             "attitude_prediction_rms_deg",
             json!({
@@ -201,7 +234,8 @@ pub fn evaluate(
                 "truth": "roverloc-sim rocker-bogie settling on the true terrain, in the last station's frame",
                 "dem": "the last station's DEM",
                 "poses": poses, "range_m": [2.0, 6.0], "sector_half_width_deg": 50.0,
-                "rocker_bogie": rb.json(), "four_wheel": four.json(),
+                "rocker_bogie": rb_json, "four_wheel": four.json(),
+                "error_budget": Value::Object(error_budget),
             }),
         ));
         samples = rb.samples;
@@ -209,6 +243,116 @@ pub fn evaluate(
         keys.push(("attitude_prediction_rms_deg", Value::Null));
     }
     Ok(TruthEvaluation { keys, samples })
+}
+
+const BUDGET_ABOUT: &str = "rocker-bogie on: the true surface sampled at the DEM's cell centres \
+(model and grid mismatch), the same with the DEM's holes, the true surface plus the DEM \
+error low-passed over a 1 m box (tilts and offsets), plus the rest of the DEM error, split \
+into scales below a 0.2 m box (fine, the contact patch) and between 0.2 m and 1 m (mid)";
+
+/// Half width of the box that splits the DEM error into low and high frequencies, metres
+/// (about the rover's half wheelbase: what tilts the whole rover vs. what moves one wheel).
+const LOW_PASS_HALF_M: f64 = 0.5;
+
+/// Half width of the box below which the DEM error counts as fine (about the contact patch:
+/// what a wheel footprint could average out), metres.
+const FINE_HALF_M: f64 = 0.1;
+
+/// The DEMs of the error budget, all on the station DEM's grid (module doc of the keys in
+/// `BUDGET_ABOUT`).
+struct BudgetDems {
+    truth_grid: Dem,
+    truth_grid_holes: Dem,
+    truth_plus_low: Dem,
+    truth_plus_high: Dem,
+    truth_plus_fine: Dem,
+    truth_plus_mid: Dem,
+}
+
+impl BudgetDems {
+    fn new(dem: &Dem, field: &dyn HeightField) -> Result<Self> {
+        let (rows, cols, g) = (dem.rows(), dem.cols(), dem.georef());
+        let truth_grid = Dem::from_fn(rows, cols, g, |x, y| field.height(x, y))?;
+        let t = truth_grid.elevation();
+        let e = dem.elevation();
+        let n = rows * cols;
+        let err: Vec<f64> = (0..n).map(|k| f64::from(e[k]) - f64::from(t[k])).collect();
+        let low = box_mean_nan(&err, rows, cols, (LOW_PASS_HALF_M / g.cell).round() as usize);
+        let mid = box_mean_nan(&err, rows, cols, (FINE_HALF_M / g.cell).round() as usize);
+        let holes: Vec<f32> = (0..n)
+            .map(|k| if e[k].is_nan() { f32::NAN } else { t[k] })
+            .collect();
+        let plus = |f: &dyn Fn(usize) -> f64| -> Vec<f32> {
+            (0..n)
+                .map(|k| {
+                    if err[k].is_nan() {
+                        f32::NAN
+                    } else {
+                        (f64::from(t[k]) + f(k)) as f32
+                    }
+                })
+                .collect()
+        };
+        Ok(Self {
+            truth_plus_low: Dem::new(rows, cols, g, plus(&|k| low[k]))?,
+            truth_plus_high: Dem::new(rows, cols, g, plus(&|k| err[k] - low[k]))?,
+            truth_plus_fine: Dem::new(rows, cols, g, plus(&|k| err[k] - mid[k]))?,
+            truth_plus_mid: Dem::new(rows, cols, g, plus(&|k| mid[k] - low[k]))?,
+            truth_grid_holes: Dem::new(rows, cols, g, holes)?,
+            truth_grid,
+        })
+    }
+}
+
+/// Mean of the finite values in a `(2h+1)²` box around each cell (NaN where none), by summed
+/// area tables.
+fn box_mean_nan(v: &[f64], rows: usize, cols: usize, h: usize) -> Vec<f64> {
+    let w = cols + 1;
+    let (mut s, mut c) = (vec![0.0; (rows + 1) * w], vec![0.0; (rows + 1) * w]);
+    for r in 0..rows {
+        for k in 0..cols {
+            let x = v[r * cols + k];
+            let (a, b) = if x.is_finite() { (x, 1.0) } else { (0.0, 0.0) };
+            let i = (r + 1) * w + k + 1;
+            s[i] = a + s[i - 1] + s[i - w] - s[i - w - 1];
+            c[i] = b + c[i - 1] + c[i - w] - c[i - w - 1];
+        }
+    }
+    let mut out = vec![f64::NAN; rows * cols];
+    for r in 0..rows {
+        let (r0, r1) = (r.saturating_sub(h), (r + h + 1).min(rows));
+        for k in 0..cols {
+            let (k0, k1) = (k.saturating_sub(h), (k + h + 1).min(cols));
+            let q = |t: &[f64]| t[r1 * w + k1] - t[r0 * w + k1] - t[r1 * w + k0] + t[r0 * w + k0];
+            let n = q(&c);
+            if n > 0.0 {
+                out[r * cols + k] = q(&s) / n;
+            }
+        }
+    }
+    out
+}
+
+/// RMS pitch / roll error (degrees) of the predicted samples by range from `centre`.
+fn by_range(st: &AttitudeStats, centre: [f64; 2]) -> Value {
+    let bands = [(2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, 6.0)];
+    let rows: Vec<Value> = bands
+        .iter()
+        .map(|&(lo, hi)| {
+            let (mut n, mut sp, mut sr) = (0usize, 0.0, 0.0);
+            for p in &st.samples {
+                let r = (p.x - centre[0]).hypot(p.y - centre[1]);
+                if r >= lo && r < hi && p.pitch_deg.is_finite() {
+                    n += 1;
+                    sp += (p.pitch_deg - p.true_pitch_deg).powi(2);
+                    sr += (p.roll_deg - p.true_roll_deg).powi(2);
+                }
+            }
+            let d = |v: f64| (n > 0).then(|| (v / n as f64).sqrt());
+            json!({ "from_m": lo, "to_m": hi, "n": n, "rms_pitch_deg": d(sp), "rms_roll_deg": d(sr) })
+        })
+        .collect();
+    Value::Array(rows)
 }
 
 #[cfg(test)]
