@@ -107,7 +107,11 @@ fn patch_height(dem: &Dem, q: Vector2<f64>, rho: f64) -> Option<(f64, Option<f64
                 continue;
             }
             let s = sig.map_or(1.0, |s| f64::from(s[r * dem.cols() + c]));
-            let s = if s.is_finite() { s.max(SIGMA_FLOOR_M) } else { 1.0 };
+            let s = if s.is_finite() {
+                s.max(SIGMA_FLOOR_M)
+            } else {
+                1.0
+            };
             let w = (-d2 * inv2).exp() / (s * s);
             sw += w;
             swh += w * h;
@@ -224,8 +228,8 @@ pub fn predict_rocker_bogie(
         let centres = place(rocker, bogie, pitch, roll, tz);
         for k in 0..6 {
             let p = Vector2::new(centres[k].x, centres[k].y);
-            let (s, sg) = wheel_support(dem, p, fwd, geom)
-                .ok_or(SettleError::WheelOffDem { wheel: k })?;
+            let (s, sg) =
+                wheel_support(dem, p, fwd, geom).ok_or(SettleError::WheelOffDem { wheel: k })?;
             support[k] = s;
             sigma[k] = sg;
             along[k] = (p - xy).dot(&fwd);
@@ -248,8 +252,8 @@ pub fn predict_rocker_bogie(
     let mut residual: f64 = 0.0;
     for k in 0..6 {
         let p = Vector2::new(centres[k].x, centres[k].y);
-        let (s, _) = wheel_support(dem, p, fwd, geom)
-            .ok_or(SettleError::WheelOffDem { wheel: k })?;
+        let (s, _) =
+            wheel_support(dem, p, fwd, geom).ok_or(SettleError::WheelOffDem { wheel: k })?;
         residual = residual.max((-centres[k].z - s).abs());
     }
     let r = rotation_from_ypr(yaw, pitch, roll);

@@ -207,9 +207,11 @@ pub fn evaluate(
         ];
         let centre = sampling.centre;
         let mut error_budget = serde_json::Map::new();
+        error_budget.insert("about".into(), json!(BUDGET_ABOUT));
+        let (slope, corr, cells) = budget.fine_relief;
         error_budget.insert(
-            "about".into(),
-            json!(BUDGET_ABOUT),
+            "fine_error_on_fine_relief".into(),
+            json!({ "slope": slope, "correlation": corr, "cells": cells }),
         );
         for (name, st) in names.iter().zip(&s).skip(2) {
             let mut o = st.json();
@@ -267,6 +269,9 @@ struct BudgetDems {
     truth_plus_high: Dem,
     truth_plus_fine: Dem,
     truth_plus_mid: Dem,
+    /// Regression of the fine DEM error on the fine true relief (same box): slope,
+    /// correlation, cells. A negative slope is relief the DEM flattens.
+    fine_relief: (f64, f64, usize),
 }
 
 impl BudgetDems {
@@ -277,8 +282,26 @@ impl BudgetDems {
         let e = dem.elevation();
         let n = rows * cols;
         let err: Vec<f64> = (0..n).map(|k| f64::from(e[k]) - f64::from(t[k])).collect();
-        let low = box_mean_nan(&err, rows, cols, (LOW_PASS_HALF_M / g.cell).round() as usize);
+        let low = box_mean_nan(
+            &err,
+            rows,
+            cols,
+            (LOW_PASS_HALF_M / g.cell).round() as usize,
+        );
         let mid = box_mean_nan(&err, rows, cols, (FINE_HALF_M / g.cell).round() as usize);
+        let tf: Vec<f64> = t.iter().map(|h| f64::from(*h)).collect();
+        let t_mid = box_mean_nan(&tf, rows, cols, (FINE_HALF_M / g.cell).round() as usize);
+        let (mut sxx, mut sxy, mut syy, mut m) = (0.0, 0.0, 0.0, 0usize);
+        for k in 0..n {
+            let (x, y) = (tf[k] - t_mid[k], err[k] - mid[k]);
+            if x.is_finite() && y.is_finite() {
+                sxx += x * x;
+                sxy += x * y;
+                syy += y * y;
+                m += 1;
+            }
+        }
+        let fine_relief = (sxy / sxx, sxy / (sxx * syy).sqrt(), m);
         let holes: Vec<f32> = (0..n)
             .map(|k| if e[k].is_nan() { f32::NAN } else { t[k] })
             .collect();
@@ -299,6 +322,7 @@ impl BudgetDems {
             truth_plus_fine: Dem::new(rows, cols, g, plus(&|k| err[k] - mid[k]))?,
             truth_plus_mid: Dem::new(rows, cols, g, plus(&|k| mid[k] - low[k]))?,
             truth_grid_holes: Dem::new(rows, cols, g, holes)?,
+            fine_relief,
             truth_grid,
         })
     }
