@@ -392,6 +392,63 @@ mod tests {
     }
 
     #[test]
+    fn box_mean_skips_holes_and_the_budget_splits_the_dem_error() {
+        // 3 × 4 grid, one hole: the 3 × 3 box means of the finite neighbours.
+        let v = [
+            1.0,
+            2.0,
+            3.0,
+            4.0,
+            5.0,
+            f64::NAN,
+            7.0,
+            8.0,
+            9.0,
+            10.0,
+            11.0,
+            12.0,
+        ];
+        let m = box_mean_nan(&v, 3, 4, 1);
+        assert!((m[0] - (1.0 + 2.0 + 5.0) / 3.0).abs() < 1e-12);
+        assert!((m[5] - (1.0 + 2.0 + 3.0 + 5.0 + 7.0 + 9.0 + 10.0 + 11.0) / 8.0).abs() < 1e-12);
+        assert!(box_mean_nan(&[f64::NAN; 4], 2, 2, 1)[0].is_nan());
+        // A DEM = truth + a constant offset + a checkerboard: the low band takes the offset,
+        // the fine band the checkerboard (away from the edges), the parts add up.
+        let g = roverloc_terrain::dem::Georef {
+            north_edge: 1.0,
+            west_edge: -1.0,
+            cell: 0.02,
+        };
+        let truth = Dem::from_fn(100, 100, g, |x, y| Bumps.height(x, y)).unwrap();
+        let mut e = truth.elevation().to_vec();
+        for (k, h) in e.iter_mut().enumerate() {
+            *h += 0.01
+                + if (k / 100 + k % 100) % 2 == 0 {
+                    0.002
+                } else {
+                    -0.002
+                };
+        }
+        e[5050] = f32::NAN;
+        let dem = Dem::new(100, 100, g, e).unwrap();
+        let b = BudgetDems::new(&dem, &Bumps).unwrap();
+        let k = 50 * 100 + 20;
+        let at = |d: &Dem| f64::from(d.elevation()[k]) - f64::from(truth.elevation()[k]);
+        assert!(
+            (at(&b.truth_plus_low) - 0.01).abs() < 1e-4,
+            "{}",
+            at(&b.truth_plus_low)
+        );
+        assert!(at(&b.truth_plus_mid).abs() < 1e-4);
+        assert!((at(&b.truth_plus_fine).abs() - 0.002).abs() < 1e-4);
+        assert!(at(&b.truth_grid).abs() < 1e-6);
+        assert!(b.truth_grid_holes.elevation()[5050].is_nan());
+        assert!(b.truth_plus_high.elevation()[5050].is_nan());
+        // The checkerboard does not follow the relief.
+        assert!(b.fine_relief.1.abs() < 0.2, "{:?}", b.fine_relief);
+    }
+
+    #[test]
     fn the_station_frame_field_is_the_true_surface_seen_through_the_pose_error() {
         let T_true = Se3::new(
             So3::exp(&Vector3::new(0.01, -0.2, 1.0)),
