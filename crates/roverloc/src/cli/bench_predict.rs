@@ -69,6 +69,10 @@ pub struct BenchPredictArgs {
     /// Stereo disparity noise σd, pixels (0: noise-free DEM).
     #[arg(long, default_value_t = 0.25)]
     disparity_sigma_px: f64,
+    /// Accuracy: contact-patch smoothing scale of the rocker-bogie wheel support, metres
+    /// (`SuspensionOptions::contact_smoothing_m`; 0: the max of raw bilinear samples).
+    #[arg(long, default_value_t = 0.0)]
+    contact_smoothing_m: f64,
     /// Measure the search speed instead of the accuracy.
     #[arg(long)]
     speed: bool,
@@ -167,7 +171,12 @@ pub fn run(args: &BenchPredictArgs) -> Result<ExitCode> {
 fn accuracy(args: &BenchPredictArgs) -> Result<Value> {
     let rover = RoverModel::yutu2_like();
     let susp = Suspension::for_rover(&rover).context("simulator suspension")?;
-    let geom = RoverGeometry::from_model(&rover, &SuspensionOptions::default())?;
+    let chassis = SuspensionOptions {
+        contact_smoothing_m: args.contact_smoothing_m,
+        ..SuspensionOptions::default()
+    };
+    let geom = RoverGeometry::from_model(&rover, &chassis)
+        .context("--contact-smoothing-m must be finite and ≥ 0")?;
     let hw = default_half_window(CELL);
     let names = [
         "four_wheel",
@@ -232,6 +241,7 @@ fn accuracy(args: &BenchPredictArgs) -> Result<Value> {
             "noise": "stereo-like: sigma(R) = sqrt(0.001^2 + (R * 1.45 m * sd/(0.27 m * 1180.6 px))^2), 3x3-correlated",
             "disparity_sigma_px": args.disparity_sigma_px,
         },
+        "contact_smoothing_m": args.contact_smoothing_m,
         "poses_per_seed": args.poses, "range_m": [1.5, 4.5],
         "seeds": args.seeds,
         "all": Value::Object(total),
