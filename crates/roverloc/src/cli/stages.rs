@@ -1,30 +1,35 @@
 //! The mission stages of `roverloc run` and `roverloc demo` on the resumable runner
-//! ([`super::runner`]): `adjust` per station, then `localize` over the traverse; `summary.json`
-//! from what they persisted.
+//! ([`super::runner`]): `adjust` per station, `localize` over the traverse, `terrain` per
+//! localized station, `predict` on the last one; `summary.json` from what they persisted
+//! (the report is rendered by the callers, `super::report`).
 //!
 //! - **adjust** (one unit per station of `dataset.toml`, outputs in `OUT/stations/NNN/`, NNN
 //!   the station's position in the manifest): `adjustment.json` (the JSON of `roverloc
 //!   adjust`, with the seed-002 errors when the data set has truth), `tie_points.csv`,
 //!   `station.cbor` ([`StationProducts`]: station points with covariances and descriptors, the
 //!   Navcam block's rotation covariance, the adjusted poses — all localization needs).
-//!   Fingerprint: the `[pipeline]` options but `no_telemetry_guidance`, the rig file, `station.toml`, every image of the
-//!   station, the truth file when present.
+//!   Fingerprint: the `[pipeline]` options but `no_telemetry_guidance`, the rig file,
+//!   `station.toml`, every image of the station, the truth file when present.
 //! - **localize** (one unit, outputs in `OUT/`): `localization.json` (the JSON of `roverloc
 //!   localize`, with `evaluation` when every station has truth), `trajectory_wtls.tum`,
 //!   `trajectory_umeyama.tum`. Fingerprint: `[pipeline]`, `[localize]`, the adjust fingerprints
 //!   of the stations it chains (in order), the truth file when used. Stations whose adjustment
 //!   failed are left out: the leg goes from the last good station to the next good one.
+//! - **terrain** (`[terrain]`; one unit per localized station, in its folder): the station
+//!   DEM + σ, orthoimage and hillshade of `roverloc terrain` (`terrain.json`, `dem.tif`,
+//!   `dem_sigma.tif`, `dom.tif`, `dom.png`, `hillshade.png`, optionally `points.ply`), the
+//!   station placed at its localized pose with that pose's covariance in σ. Fingerprint:
+//!   `[terrain]`, the station's adjust fingerprint, its localized pose and covariance.
+//! - **predict** (`[predict]`; one unit, `OUT/sites/`): the site search of `roverloc predict
+//!   --from` on the last station's DEM, from its localized pose (`sites.json`, `map.png`, the
+//!   rasters). Fingerprint: `[predict]`, the rig, the limits file, the last terrain
+//!   fingerprint and the pose. It runs only when the last adjusted station has a DEM.
 //!
 //! A station that cannot be read (e.g. `station.toml` without its telemetry), or whose
 //! images cannot be decoded, fails its `adjust` unit: it is listed in `failed_stations` with
-//! the error (file and field), logged as a warning, and the rest goes on.
-//!
-//! Extension points (the terrain, predict and report stages, options `Mission::terrain`,
-//! `::predict`, `::report`): `terrain` as one unit per good station after `adjust` (inputs:
-//! the station's images, `station.cbor`'s adjusted poses and the adjust fingerprint),
-//! `predict` as one unit on the last good station after `localize` and `terrain`, `report`
-//! last, fed with every upstream fingerprint — each a [`Unit`], a [`Runner::run`] closure and
-//! a read-back, as `adjust` and `localize` here.
+//! the error (file and field), logged as a warning, and the rest goes on; a failed terrain
+//! or predict unit is listed the same way. Adding a stage is a [`Unit`], a [`Runner::run`]
+//! closure that returns its outputs, and a read-back of them.
 
 use std::path::{Path, PathBuf};
 
