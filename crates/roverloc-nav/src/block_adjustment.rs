@@ -63,6 +63,13 @@ pub enum AdjustMethod {
 }
 
 impl AdjustMethod {
+    /// Every method, in the order of seed 002's Table I.
+    pub const ALL: [AdjustMethod; 3] = [
+        AdjustMethod::ClassicalTr,
+        AdjustMethod::BaGeometry,
+        AdjustMethod::Proposed,
+    ];
+
     /// Key used in files (`classical_tr`, `ba_geometry`, `proposed`).
     pub fn key(self) -> &'static str {
         match self {

@@ -28,6 +28,7 @@ use roverloc_sim::simulation::Simulation;
 use serde_json::{Value, json};
 
 use roverloc_data::Dataset;
+use roverloc_nav::block_adjustment::AdjustMethod;
 
 use super::mission::{Anchor, LocalizeSection, Mission, PredictSection, TerrainSection};
 use super::report::{ReportExtras, write_report};
@@ -269,7 +270,6 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         attitude: Some(&eval.samples),
         truth_xy,
     };
-    summary["timings_s"]["stages"]["report"] = json!(0.0);
     let report = write_report(&args.out, &summary, &run.run, &extras)?;
     summary["timings_s"]["stages"]["report"] = json!(t_report.elapsed().as_secs_f64());
     summary["report"] = json!(report.display().to_string());
@@ -285,7 +285,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         );
         outln!("left-Navcam pose errors (mean over all pairs and stations):");
         outln!("  {:<14} {:>10} {:>12}", "method", "δ mm", "angle deg");
-        for m in ["classical_tr", "ba_geometry", "proposed"] {
+        for m in AdjustMethod::ALL.map(AdjustMethod::key) {
             outln!(
                 "  {:<14} {:>10.3} {:>12.4}",
                 m,

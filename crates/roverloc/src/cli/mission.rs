@@ -44,7 +44,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::predict::ModelArg;
 use super::station::PipelineArgs;
+use super::terrain::MethodArg;
 
 /// Errors reading a mission file; each names the file (and line, column, key or field).
 #[derive(Debug, thiserror::Error)]
@@ -100,31 +102,6 @@ pub struct LocalizeSection {
     pub anchor: Anchor,
 }
 
-/// Gridding method of `[terrain]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum GridMethodName {
-    /// Ordinary kriging with a fitted variogram (seed 002).
-    #[default]
-    Kriging,
-    /// Inverse-variance weighted mean.
-    WeightedMean,
-    /// Median.
-    Median,
-}
-
-impl GridMethodName {
-    /// The gridding method.
-    pub fn method(self) -> roverloc_terrain::gridding::GridMethod {
-        use roverloc_terrain::gridding::GridMethod;
-        match self {
-            Self::Kriging => GridMethod::Kriging,
-            Self::WeightedMean => GridMethod::WeightedMean,
-            Self::Median => GridMethod::Median,
-        }
-    }
-}
-
 /// `[terrain]`: the per-station DEM, σ and orthoimage.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -132,7 +109,7 @@ pub struct TerrainSection {
     /// Run the stage.
     pub enabled: bool,
     /// Gridding method.
-    pub method: GridMethodName,
+    pub method: MethodArg,
     /// DEM cell, metres.
     pub cell_m: f64,
     /// Half-width of the DEM square around the rover, metres.
@@ -147,24 +124,13 @@ impl Default for TerrainSection {
     fn default() -> Self {
         Self {
             enabled: true,
-            method: GridMethodName::Kriging,
+            method: MethodArg::Kriging,
             cell_m: 0.02,
             half_size_m: 10.0,
             hazcam: false,
             ply: false,
         }
     }
-}
-
-/// Attitude model of `[predict]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ModelName {
-    /// Seed 002's four corner wheels.
-    #[default]
-    FourWheel,
-    /// Six-wheel rocker-bogie.
-    RockerBogie,
 }
 
 /// `[predict]`: the sleep-site search on the last station's DEM.
@@ -177,7 +143,7 @@ pub struct PredictSection {
     /// `None`: seed 002's limits.
     pub limits: Option<PathBuf>,
     /// Model of the full search.
-    pub model: ModelName,
+    pub model: ModelArg,
     /// Ranked sites.
     pub top_k: usize,
     /// Re-check the ranked sites with the rocker-bogie model.
@@ -189,7 +155,7 @@ impl Default for PredictSection {
         Self {
             enabled: true,
             limits: None,
-            model: ModelName::FourWheel,
+            model: ModelArg::FourWheel,
             top_k: 5,
             verify_rocker_bogie: true,
         }
@@ -467,7 +433,7 @@ mod tests {
         let m = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\ncell_m = 0.05\n[predict]\nlimits = \"l.toml\"\n[report]\n")
             .unwrap();
         assert_eq!(m.terrain.cell_m, 0.05);
-        assert_eq!(m.terrain.method, GridMethodName::Kriging);
+        assert_eq!(m.terrain.method, MethodArg::Kriging);
         assert_eq!(m.predict.limits.as_deref(), Some(Path::new("m/l.toml")));
         assert_eq!(m.report, ReportSection::default());
         let e = parse("dataset = \"d\"\nout = \"o\"\n[terrain]\nresolution_m = 0.02\n")

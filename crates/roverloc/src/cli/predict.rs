@@ -41,8 +41,9 @@ use serde_json::json;
 use super::output::write_atomic;
 use super::rig::load_rig;
 
-/// Settling model.
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+/// Settling model (command line and `mission.toml`'s `[predict] model`).
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ModelArg {
     /// Seed 002's four corner wheels (eq. 16).
     FourWheel,

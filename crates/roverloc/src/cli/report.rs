@@ -28,7 +28,10 @@ use serde_json::Value;
 
 use super::attitude_eval::AttitudeSample;
 use super::output::write_atomic;
-use super::stages::{MissionRun, ypr};
+use roverloc_nav::block_adjustment::AdjustMethod;
+use roverloc_sim::rover::ypr_from_rotation;
+
+use super::stages::{MissionRun, mean, nums};
 
 /// Attitude rows shown in the table and scatter (the RMS in the key numbers uses all).
 const ATTITUDE_ROWS: usize = 24;
@@ -42,24 +45,13 @@ pub struct ReportExtras<'a> {
     pub subtitle: Option<String>,
     /// Predicted against true attitude (the demo).
     pub attitude: Option<&'a [AttitudeSample]>,
-    /// True rover positions `[x, y]` of the traverse's stations (the demo), in order.
+    /// True rover positions `[x north, y east]` (world, metres) of the traverse's stations
+    /// (the demo), in the order of `MissionRun::stations`.
     pub truth_xy: Vec<Option<[f64; 2]>>,
 }
 
 fn f(v: &Value) -> Option<f64> {
     v.as_f64().filter(|x| x.is_finite())
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-}
-
-fn nums(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(Value::as_f64)
-        .collect()
 }
 
 /// The current UTC date and time, `YYYY-MM-DD HH:MM UTC`.
@@ -171,7 +163,7 @@ fn traverse(s: &Value, run: &MissionRun, truth_xy: &[Option<[f64; 2]>]) -> Optio
 }
 
 fn table_one(stations: &[Value]) -> Option<PoseErrorTable> {
-    let methods = ["classical_tr", "ba_geometry", "proposed"];
+    let methods = AdjustMethod::ALL.map(AdjustMethod::key);
     let rows: Vec<PoseErrorRow> = stations
         .iter()
         .filter(|v| v["errors"].is_object())
@@ -253,7 +245,7 @@ fn dem_and_sites(run: &MissionRun) -> Result<(Option<DemMap>, Option<DataTable>)
         cell_m: g.cell,
         rover: run.stations.last().and_then(|(_, p)| *p).map(|p| MapPose {
             position: [p.translation.x, p.translation.y],
-            yaw_deg: ypr(&p.r()).0.to_degrees(),
+            yaw_deg: ypr_from_rotation(&p.r()).0.to_degrees(),
         }),
         caption: Some(format!(
             "The last station's DEM ({} method), placed at the localized pose; black: not seen \

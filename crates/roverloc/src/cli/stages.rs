@@ -38,18 +38,20 @@ use nalgebra::Matrix6;
 use roverloc_data::{Dataset, Station};
 use roverloc_geom::lie::Se3;
 use roverloc_geom::rover::PoseSpec;
+use roverloc_nav::block_adjustment::AdjustMethod;
 use roverloc_nav::pipeline::{localize_traverse, process_station};
 use roverloc_nav::station_products::StationProducts;
 use roverloc_nav::terrain::{TerrainOptions, station_terrain};
+use roverloc_sim::rover::ypr_from_rotation;
 use roverloc_terrain::gridding::GridOptions;
 use roverloc_terrain::io::geotiff::read_dem;
 use roverloc_terrain::settle::{RoverGeometry, SuspensionOptions};
 use serde_json::{Value, json};
 
 use super::localize::{evaluate_traverse, traverse_json, tum};
-use super::mission::{Anchor, Mission, ModelName};
+use super::mission::{Anchor, Mission};
 use super::output::write_atomic;
-use super::predict::{ModelArg, SiteSearchRequest, load_limits, site_search};
+use super::predict::{SiteSearchRequest, load_limits, site_search};
 use super::runner::{Fingerprint, Outcome, Output, Runner, Unit, read_cbor, read_json};
 use super::station::{station_json, tie_points_csv};
 use super::terrain::{product_files, terrain_json};
@@ -402,7 +404,7 @@ fn predict(
             .with_context(|| format!("cannot read the DEM {}", dem_path.display()))?;
         let geom = RoverGeometry::from_model(&ds.rig, &SuspensionOptions::default())
             .context("rover geometry of the rig")?;
-        let (yaw, _, _) = ypr(&T_world_rover.r());
+        let (yaw, _, _) = ypr_from_rotation(&T_world_rover.r());
         let req = SiteSearchRequest {
             limits: load_limits(p.limits.as_deref())?,
             limits_source: p
@@ -414,10 +416,7 @@ fn predict(
                 T_world_rover.translation.y,
                 yaw,
             ),
-            model: match p.model {
-                ModelName::FourWheel => ModelArg::FourWheel,
-                ModelName::RockerBogie => ModelArg::RockerBogie,
-            },
+            model: p.model,
             top_k: p.top_k,
             verify_rocker_bogie: p.verify_rocker_bogie,
         };
@@ -434,17 +433,17 @@ fn predict(
     Ok(dir)
 }
 
-/// `(yaw, pitch, roll)` of `R = Rz(yaw)·Ry(pitch)·Rx(roll)`.
-pub fn ypr(r: &nalgebra::Matrix3<f64>) -> (f64, f64, f64) {
-    let pitch = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
-    (
-        r[(1, 0)].atan2(r[(0, 0)]),
-        pitch,
-        r[(2, 1)].atan2(r[(2, 2)]),
-    )
+/// The numbers of a JSON array (others skipped; empty for a non-array).
+pub fn nums(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_f64)
+        .collect()
 }
 
-fn mean(v: &[f64]) -> Option<f64> {
+/// Mean, `None` for no values.
+pub fn mean(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
@@ -469,7 +468,14 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
         .with_context(|| format!("cannot create {}", m.out.display()))?;
     let truth = truth_file(&ds);
     let mut runner = Runner::new(o.force, o.progress);
-    let (mut good, mut failed, mut warnings) = (vec![], vec![], vec![]);
+    let (mut good, mut warnings) = (vec![], vec![]);
+    let mut failed: Vec<Value> = vec![];
+    // A failed unit: logged, a warning, and an entry of `failed_stations`.
+    let mut record = |warnings: &mut Vec<String>, msg: String, entry: Value| {
+        tracing::warn!("{msg}");
+        warnings.push(msg);
+        failed.push(entry);
+    };
     let n = ds.manifest.stations.len();
     runner.begin_stage("adjust", n);
     for k in 0..n {
@@ -480,22 +486,20 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
             }
             Err(e) => {
                 let folder = &ds.manifest.stations[k];
-                let msg = format!("station {folder}: adjust failed: {e:#}; station left out");
-                tracing::warn!("{msg}");
-                warnings.push(msg);
-                failed.push(json!({"station": folder, "position": k, "stage": "adjust", "error": format!("{e:#}")}));
+                record(
+                    &mut warnings,
+                    format!("station {folder}: adjust failed: {e:#}; station left out"),
+                    json!({"station": folder, "position": k, "stage": "adjust", "error": format!("{e:#}")}),
+                );
             }
         }
     }
     runner.end_stage();
-    let mut completion = if failed.is_empty() {
-        Completion::Complete
-    } else {
-        Completion::Partial
-    };
+    // Why there is no traverse, if there is none.
+    let mut nothing = None;
     let mut loc = Value::Null;
     if good.len() < 2 {
-        completion = Completion::Nothing(format!(
+        nothing = Some(format!(
             "fewer than two stations could be adjusted ({} of {n}); no traverse",
             good.len()
         ));
@@ -504,71 +508,57 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
         match localize(&ds, &good, m, truth.as_deref(), &mut runner) {
             Ok(v) => loc = v,
             Err(e) => {
-                let msg = format!("traverse: localize failed: {e:#}");
-                tracing::warn!("{msg}");
-                warnings.push(msg);
-                failed
-                    .push(json!({"station": null, "stage": "localize", "error": format!("{e:#}")}));
-                completion = Completion::Nothing("localization failed".into());
+                record(
+                    &mut warnings,
+                    format!("traverse: localize failed: {e:#}"),
+                    json!({"station": null, "stage": "localize", "error": format!("{e:#}")}),
+                );
+                nothing = Some("localization failed".into());
             }
         }
         runner.end_stage();
     }
-    // Terrain per localized station, at its localized pose.
-    let mut dems: Vec<Option<PathBuf>> = vec![None; good.len()];
-    let mut terrain_fps: Vec<Option<String>> = vec![None; good.len()];
+    // Terrain per localized station, at its localized pose: its DEM and unit fingerprint.
     let poses: Vec<Option<(Se3, Option<Matrix6<f64>>)>> =
         (0..good.len()).map(|j| localized_pose(&loc, j)).collect();
+    let mut terrains: Vec<Option<(PathBuf, String)>> = vec![None; good.len()];
     if m.terrain.enabled && !loc.is_null() {
         runner.begin_stage("terrain", good.len());
         for (j, g) in good.iter().enumerate() {
             let Some(pose) = poses[j] else { continue };
             match terrain(&ds, g, pose, m, &mut runner) {
-                Ok((dem, fp)) => {
-                    dems[j] = Some(dem);
-                    terrain_fps[j] = Some(fp);
-                }
-                Err(e) => {
-                    let msg = format!("station {}: terrain failed: {e:#}", g.folder);
-                    tracing::warn!("{msg}");
-                    warnings.push(msg);
-                    failed.push(
-                        json!({"station": g.folder, "stage": "terrain", "error": format!("{e:#}")}),
-                    );
-                    if completion == Completion::Complete {
-                        completion = Completion::Partial;
-                    }
-                }
+                Ok(t) => terrains[j] = Some(t),
+                Err(e) => record(
+                    &mut warnings,
+                    format!("station {}: terrain failed: {e:#}", g.folder),
+                    json!({"station": g.folder, "stage": "terrain", "error": format!("{e:#}")}),
+                ),
             }
         }
         runner.end_stage();
     }
-    // The site search on the last station's DEM.
+    // The site search on the last station's DEM (when the last station has one).
     let mut sites_dir = None;
-    if let (true, Some(j)) = (
-        m.predict.enabled,
-        (0..good.len()).rev().find(|&j| dems[j].is_some()),
-    ) && j + 1 == good.len()
+    if m.predict.enabled
+        && let (Some(Some((dem, fp))), Some(Some((pose, _))), Some(g)) =
+            (terrains.last(), poses.last(), good.last())
     {
         runner.begin_stage("predict", 1);
-        let (dem, fp) = (dems[j].as_deref(), terrain_fps[j].as_deref());
-        let pose = poses[j].map(|p| p.0);
-        if let (Some(dem), Some(fp), Some(pose)) = (dem, fp, pose) {
-            match predict(&ds, dem, fp, &pose, m, &mut runner) {
-                Ok(d) => sites_dir = Some(d),
-                Err(e) => {
-                    let msg = format!("site search failed: {e:#}");
-                    tracing::warn!("{msg}");
-                    warnings.push(msg);
-                    failed.push(json!({"station": good[j].folder, "stage": "predict", "error": format!("{e:#}")}));
-                    if completion == Completion::Complete {
-                        completion = Completion::Partial;
-                    }
-                }
-            }
+        match predict(&ds, dem, fp, pose, m, &mut runner) {
+            Ok(d) => sites_dir = Some(d),
+            Err(e) => record(
+                &mut warnings,
+                format!("site search failed: {e:#}"),
+                json!({"station": g.folder, "stage": "predict", "error": format!("{e:#}")}),
+            ),
         }
         runner.end_stage();
     }
+    let completion = match nothing {
+        Some(why) => Completion::Nothing(why),
+        None if failed.is_empty() => Completion::Complete,
+        None => Completion::Partial,
+    };
     warnings.extend(
         loc["warnings"]
             .as_array()
@@ -582,6 +572,7 @@ pub fn run_mission(m: &Mission, o: &RunOptions) -> Result<MissionRun> {
         (serde_json::to_string_pretty(&stations)? + "\n").as_bytes(),
     )?;
     let mut summary = summarize(&ds, m, &good, &loc, &runner, failed, warnings, &completion);
+    let dems: Vec<Option<PathBuf>> = terrains.into_iter().map(|t| t.map(|t| t.0)).collect();
     summary["terrain"] = terrain_summary(&m.out, &good, &dems);
     summary["sites"] = match &sites_dir {
         Some(d) => sites_summary(d)?,
@@ -668,14 +659,7 @@ fn summarize(
         serde_json::Map::new(),
         serde_json::Map::new(),
     );
-    let nums = |v: &Value| -> Vec<f64> {
-        v.as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(Value::as_f64)
-            .collect()
-    };
-    for key in ["classical_tr", "ba_geometry", "proposed"] {
+    for key in AdjustMethod::ALL.map(AdjustMethod::key) {
         let (mut d, mut a, mut s0) = (vec![], vec![], vec![]);
         for g in good {
             let e = &g.json["errors"][key];

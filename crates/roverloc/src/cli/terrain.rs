@@ -37,8 +37,9 @@ use serde_json::{Value, json};
 use super::output::write_atomic;
 use super::station::{PipelineArgs, pose_json};
 
-/// Gridding method on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+/// Gridding method on the command line and in `mission.toml` (`[terrain] method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum MethodArg {
     /// Inverse-variance weighted mean.
     WeightedMean,

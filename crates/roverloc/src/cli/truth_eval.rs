@@ -18,7 +18,7 @@ use nalgebra::Vector3;
 use roverloc_geom::lie::Se3;
 use roverloc_geom::rover::RoverModel;
 use roverloc_nav::terrain::{BandError, DEFAULT_BANDS, terrain_errors};
-use roverloc_sim::rover::Suspension;
+use roverloc_sim::rover::{Suspension, ypr_from_rotation};
 use roverloc_sim::terrain::HeightField;
 use roverloc_terrain::dem::Dem;
 use roverloc_terrain::io::geotiff::read_dem;
@@ -29,20 +29,26 @@ use serde_json::{Value, json};
 use super::attitude_eval::{
     AttitudeModel, AttitudeSample, AttitudeStats, PoseSampling, Predictor, compare_attitude,
 };
-use super::stages::{MissionRun, ypr};
+use super::stages::MissionRun;
 
 /// The true terrain seen from a station's estimated frame (module doc).
 pub struct StationFrameTerrain<'a> {
     truth: &'a dyn HeightField,
+    /// `T_world(true)_world(est)`: estimated-frame points into the true frame.
     T_corr: Se3,
 }
 
 impl<'a> StationFrameTerrain<'a> {
-    /// `T_world_rover` true, `T_est` the station's estimate.
-    pub fn new(truth: &'a dyn HeightField, T_true: &Se3, T_est: &Se3) -> Self {
+    /// `truth` in the true world frame (elevation up, metres); the station's true and
+    /// estimated `T_world_rover`.
+    pub fn new(
+        truth: &'a dyn HeightField,
+        T_world_rover_true: &Se3,
+        T_world_rover_est: &Se3,
+    ) -> Self {
         Self {
             truth,
-            T_corr: *T_true * T_est.inverse(),
+            T_corr: *T_world_rover_true * T_world_rover_est.inverse(),
         }
     }
 }
@@ -167,7 +173,7 @@ pub fn evaluate(
             .context("rover geometry of the rig")?;
         let hw = default_half_window(dem.cell());
         let field = StationFrameTerrain::new(terrain, &tru, &est);
-        let (yaw, _, _) = ypr(&est.r());
+        let (yaw, _, _) = ypr_from_rotation(&est.r());
         let sampling = PoseSampling {
             centre: [est.translation.x, est.translation.y],
             range_m: [2.0, 6.0],
