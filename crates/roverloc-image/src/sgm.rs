@@ -777,34 +777,95 @@ fn post_process(raw: Raw, w: usize, h: usize, opts: &SgmOptions) -> DisparityMap
 }
 
 /// 3 × 3 median of the finite values around each finite pixel (holes stay holes).
+///
+/// Inside the image, where all nine values are finite, by the sorted-columns method: each
+/// column triple is sorted once (and shared by three windows); the median of the nine is
+/// the median of {the largest of the three column minima, the median of the three column
+/// medians, the smallest of the three column maxima}, exact and branch-free. Elsewhere the
+/// finite values are sorted.
 fn median3x3(d: &[f32], w: usize, h: usize) -> Vec<f32> {
     let mut out = d.to_vec();
-    out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
-        let mut v = [0f32; 9];
-        for x in 0..w {
-            if !d[y * w + x].is_finite() {
-                continue;
-            }
-            let mut k = 0;
-            for yy in y.saturating_sub(1)..(y + 2).min(h) {
-                for xx in x.saturating_sub(1)..(x + 2).min(w) {
-                    let q = d[yy * w + xx];
-                    if q.is_finite() {
-                        v[k] = q;
-                        k += 1;
+    out.par_chunks_mut(w).enumerate().for_each_init(
+        || (vec![0f32; w], vec![0f32; w], vec![0f32; w], vec![false; w]),
+        |(lo, mi, hi, fin), (y, orow)| {
+            if y == 0 || y + 1 == h || w < 3 {
+                for (x, o) in orow.iter_mut().enumerate() {
+                    if d[y * w + x].is_finite() {
+                        *o = median_of_finite(d, w, h, x, y);
                     }
                 }
+                return;
             }
-            orow[x] = if k == 9 {
-                median9(v)
-            } else {
-                let s = &mut v[..k];
-                s.sort_unstable_by(f32::total_cmp);
-                s[k / 2]
-            };
-        }
-    });
+            let rows = (
+                &d[(y - 1) * w..y * w],
+                &d[y * w..(y + 1) * w],
+                &d[(y + 1) * w..(y + 2) * w],
+            );
+            for x in 0..w {
+                let (a, b, c) = (rows.0[x], rows.1[x], rows.2[x]);
+                fin[x] = a.is_finite() && b.is_finite() && c.is_finite();
+                let (a, b) = (fmin(a, b), fmax(a, b));
+                let (b, c) = (fmin(b, c), fmax(b, c));
+                let (a, b) = (fmin(a, b), fmax(a, b));
+                (lo[x], mi[x], hi[x]) = (a, b, c);
+            }
+            for x in 0..w {
+                if !rows.1[x].is_finite() {
+                    continue;
+                }
+                orow[x] = if x > 0 && x + 1 < w && fin[x - 1] && fin[x] && fin[x + 1] {
+                    let l = fmax(fmax(lo[x - 1], lo[x]), lo[x + 1]);
+                    let u = fmin(fmin(hi[x - 1], hi[x]), hi[x + 1]);
+                    let m = median3(mi[x - 1], mi[x], mi[x + 1]);
+                    median3(l, m, u)
+                } else {
+                    median_of_finite(d, w, h, x, y)
+                };
+            }
+        },
+    );
     out
+}
+
+/// `min` of two finite values, as one instruction.
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
+/// `max` of two finite values, as one instruction.
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+/// Median of three finite values.
+#[inline(always)]
+fn median3(a: f32, b: f32, c: f32) -> f32 {
+    fmax(fmin(a, b), fmin(fmax(a, b), c))
+}
+
+/// Median of the finite values of the 3 × 3 window at `(x, y)` (clipped at the borders;
+/// the upper median of an even count), by the exchange network when all nine are there.
+fn median_of_finite(d: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
+    let mut v = [0f32; 9];
+    let mut k = 0;
+    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+        for xx in x.saturating_sub(1)..(x + 2).min(w) {
+            let q = d[yy * w + xx];
+            if q.is_finite() {
+                v[k] = q;
+                k += 1;
+            }
+        }
+    }
+    if k == 9 {
+        median9(v)
+    } else {
+        let s = &mut v[..k];
+        s.sort_unstable_by(f32::total_cmp);
+        s[k / 2]
+    }
 }
 
 /// Median of 9 finite values by the 19-exchange network of Paeth (Graphics Gems, 1990).
@@ -1056,6 +1117,43 @@ mod tests {
             let mut s = v;
             s.sort_by(f32::total_cmp);
             assert_eq!(median9(v), s[4]);
+        }
+    }
+
+    #[test]
+    fn median_filter_matches_sorting_each_window() {
+        let mut state = 11u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+            state >> 33
+        };
+        for (w, h) in [(1, 1), (2, 7), (9, 2), (17, 13)] {
+            let d: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    let r = rnd();
+                    if r % 7 == 0 { f32::NAN } else { (r % 40) as f32 * 0.25 }
+                })
+                .collect();
+            let got = median3x3(&d, w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    if !d[i].is_finite() {
+                        assert!(got[i].is_nan());
+                        continue;
+                    }
+                    let mut v = Vec::new();
+                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                        for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                            if d[yy * w + xx].is_finite() {
+                                v.push(d[yy * w + xx]);
+                            }
+                        }
+                    }
+                    v.sort_by(f32::total_cmp);
+                    assert_eq!(got[i], v[v.len() / 2], "({x}, {y}) of {w} x {h}");
+                }
+            }
         }
     }
 }
