@@ -187,7 +187,11 @@ mod tests {
             let d: Vec<f32> = (0..w * h)
                 .map(|_| {
                     let r = rnd();
-                    if r % 10 < 6 { f32::NAN } else { (r % 50) as f32 * 0.5 }
+                    if r % 10 < 6 {
+                        f32::NAN
+                    } else {
+                        (r % 50) as f32 * 0.5
+                    }
                 })
                 .collect();
             for occluded in [true, false] {
@@ -200,7 +204,8 @@ mod tests {
                     }
                     let (x, y) = (i % w, i / w);
                     let near: Vec<f32> = DIRS.iter().map(|&r| walk(&d, w, x, y, r)).collect();
-                    let mut vals: Vec<f32> = near.iter().copied().filter(|v| v.is_finite()).collect();
+                    let mut vals: Vec<f32> =
+                        near.iter().copied().filter(|v| v.is_finite()).collect();
                     vals.sort_by(f32::total_cmp);
                     if vals.is_empty() {
                         assert!(got[i].is_nan() && !filled.contains(&i));

@@ -53,6 +53,7 @@ use crate::census::{
 };
 use crate::hole_filling::fill_holes;
 use crate::image::{GrayF32, GrayU8, Image};
+use crate::pyramid::pyr_down;
 use crate::speckle::remove_speckles;
 
 /// Options of [`sgm`].
@@ -83,6 +84,10 @@ pub struct SgmOptions {
     pub sigma_scale: f32,
     /// Floor of the standard deviation (pixels).
     pub sigma_min: f32,
+    /// Search each row only up to the largest disparity that a half-resolution pass finds
+    /// around it (module docs, "Row limits"); worth it when the range is large and the
+    /// scene's depth varies with the row (a camera looking down at terrain).
+    pub coarse_row_limits: bool,
 }
 
 impl Default for SgmOptions {
@@ -100,6 +105,7 @@ impl Default for SgmOptions {
             fill_holes: true,
             sigma_scale: 4.0,
             sigma_min: 0.1,
+            coarse_row_limits: false,
         }
     }
 }
@@ -275,6 +281,12 @@ impl SgmMatcher {
         }
         let nd = opts.max_disparity;
         let dp = padded_disparities(nd);
+        let lim = if opts.coarse_row_limits {
+            coarse_row_limits(left, right, opts)?
+        } else {
+            vec![nd; h]
+        };
+        let layout = Layout::new(w, &lim);
         let (cl, cr) = rayon::join(|| census_9x7(&l8), || census_9x7(&r8));
         let rrev = reversed_rows(&cr, w, dp);
         drop(cr);
@@ -285,17 +297,17 @@ impl SgmMatcher {
             w,
             h,
             dp,
-            nd,
+            layout,
             p1: opts.p1 as i16,
             p2_lut: p2_table(opts),
             iota: (0..dp as u32).collect(),
             opts,
         };
-        let n = w * h;
+        let (n, vol) = (w * h, ctx.layout.volume());
         let mut out = Raw::new(n);
-        self.sum_down.resize(n * dp, 0);
+        self.sum_down.resize(vol, 0);
         if rayon::current_num_threads() > 1 {
-            self.sum_up.resize(n * dp, 0);
+            self.sum_up.resize(vol, 0);
             let (down, up) = (&mut self.sum_down, &mut self.sum_up);
             rayon::join(
                 || with_simd(Sweep(&ctx, true, Sink::Store(down), Costs::Compute)),
@@ -315,7 +327,7 @@ impl SgmMatcher {
             // One thread: the first sweep keeps the costs for the second, which adds its
             // paths to the first's sums and selects the winners at once.
             self.sum_up = Vec::new();
-            self.cost.resize(n * dp, 0);
+            self.cost.resize(vol, 0);
             let (down, cost) = (&mut self.sum_down, &mut self.cost);
             with_simd(Sweep(&ctx, true, Sink::Store(down), Costs::Keep(cost)));
             let (down, cost) = (&self.sum_down, &self.cost);
@@ -328,6 +340,53 @@ impl SgmMatcher {
         }
         Ok(post_process(out, w, h, opts))
     }
+}
+
+/// Margin added to the half-resolution pass's largest disparity around a row
+/// (full-resolution pixels), for its quantisation and the detail it misses.
+const COARSE_MARGIN_PX: usize = 8;
+
+/// The disparity limit of each row (module docs, "Row limits"): `2 d_max + margin` of the
+/// half-resolution pass over the coarse row and its two neighbours, `max_disparity` where
+/// one of them has no valid disparity at all.
+fn coarse_row_limits(
+    left: &GrayF32,
+    right: &GrayF32,
+    opts: &SgmOptions,
+) -> Result<Vec<usize>, SgmError> {
+    let (h, nd) = (left.height() as usize, opts.max_disparity);
+    let (cl, cr) = rayon::join(|| pyr_down(left), || pyr_down(right));
+    let copts = SgmOptions {
+        max_disparity: nd.div_ceil(2).min(cl.width() as usize),
+        fill_holes: false,
+        coarse_row_limits: false,
+        ..opts.clone()
+    };
+    let coarse = match SgmMatcher::new(copts).compute(&cl, &cr) {
+        Ok(m) => m,
+        // The full-resolution pass reports it (or matches what quantisation hid here).
+        Err(SgmError::Textureless { .. }) => return Ok(vec![nd; h]),
+        Err(e) => return Err(e),
+    };
+    let ch = coarse.disparity.height() as usize;
+    let row_max: Vec<Option<f32>> = (0..ch)
+        .map(|r| {
+            let row = coarse.disparity.row(r as u32).iter();
+            row.copied().filter(|v| v.is_finite()).reduce(f32::max)
+        })
+        .collect();
+    Ok((0..h)
+        .map(|y| {
+            let band = &row_max[(y / 2).saturating_sub(1)..(y / 2 + 2).min(ch)];
+            match band.iter().copied().collect::<Option<Vec<f32>>>() {
+                Some(v) => {
+                    let m = v.into_iter().fold(0.0f32, f32::max);
+                    ((2.0 * m).ceil() as usize + COARSE_MARGIN_PX + 1).min(nd)
+                }
+                None => nd,
+            }
+        })
+        .collect())
 }
 
 /// Where a sweep gets its matching costs.
@@ -364,19 +423,15 @@ impl Kernel for WtaRow<'_> {
     type Output = ();
     #[inline(always)]
     fn run(mut self) {
-        let (w, dp) = (self.ctx.w, self.ctx.dp);
-        let mut total = vec![0u16; dp];
+        let (w, lay) = (self.ctx.w, &self.ctx.layout);
+        let mut total = vec![0u16; lay.lanes[self.y]];
         let mut rkey = vec![u32::MAX; w];
         for x in (0..w).rev() {
-            let p = (self.y * w + x) * dp;
-            for ((t, a), b) in total
-                .iter_mut()
-                .zip(&self.down[p..p + dp])
-                .zip(&self.up[p..p + dp])
-            {
+            let b = lay.block(x, self.y);
+            for ((t, a), b) in total.iter_mut().zip(&self.down[b.clone()]).zip(&self.up[b]) {
                 *t = a + b;
             }
-            wta_pixel(self.ctx, &total, x, &mut rkey, &mut self.row);
+            wta_pixel(self.ctx, &total, x, self.y, &mut rkey, &mut self.row);
         }
         finish_right(&rkey, self.row.right);
     }
@@ -390,11 +445,54 @@ struct Ctx<'a> {
     w: usize,
     h: usize,
     dp: usize,
-    nd: usize,
+    layout: Layout,
     p1: i16,
     p2_lut: [i16; 256],
     iota: Vec<u32>,
     opts: &'a SgmOptions,
+}
+
+/// Where each pixel's disparities live in the cost and sum volumes: row `y` searches
+/// `d < lim[y]` (at most `max_disparity`) in `lanes[y]` slots (`lim[y]` rounded up to 16),
+/// its pixels one after the other from `off[y]`.
+struct Layout {
+    lim: Vec<usize>,
+    lanes: Vec<usize>,
+    off: Vec<usize>,
+    w: usize,
+}
+
+impl Layout {
+    fn new(w: usize, lim: &[usize]) -> Self {
+        let lanes: Vec<usize> = lim.iter().map(|&d| padded_disparities(d)).collect();
+        let mut off = Vec::with_capacity(lim.len() + 1);
+        let mut o = 0;
+        for &n in &lanes {
+            off.push(o);
+            o += w * n;
+        }
+        off.push(o);
+        Self {
+            lim: lim.to_vec(),
+            lanes,
+            off,
+            w,
+        }
+    }
+
+    /// Entries of the cost and sum volumes.
+    fn volume(&self) -> usize {
+        self.off[self.off.len() - 1]
+    }
+
+    /// The volume range of pixel `(x, y)`.
+    #[inline(always)]
+    fn block(&self, x: usize, y: usize) -> std::ops::Range<usize> {
+        debug_assert!(x < self.w);
+        let n = self.lanes[y];
+        let o = self.off[y] + x * n;
+        o..o + n
+    }
 }
 
 /// Per-pixel winner-take-all results before post-processing.
@@ -524,7 +622,7 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         Sink::Store(s) => (Some(s), None, None),
         Sink::Finish(o, r) => (None, Some(o), Some(r)),
     };
-    let (w, h, dp, p1) = (ctx.w, ctx.h, ctx.dp, ctx.p1);
+    let (w, h, dp, p1, lay) = (ctx.w, ctx.h, ctx.dp, ctx.p1, &ctx.layout);
     let (img, p2_lut) = (ctx.img, &ctx.p2_lut);
     let s = dp + 2;
     // Previous and current rows of the vertical and both diagonal paths.
@@ -555,9 +653,16 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         let py = if down { y.wrapping_sub(1) } else { y + 1 }; // previous row (if any)
         let has_prev_row = py < h;
         let rrow = &ctx.rrev[y * (w + dp)..(y + 1) * (w + dp)];
+        // This row's lanes, and the next row's (in sweep order), which will read this row's
+        // path costs up to its own last lane + 1: those must be sentinels here.
+        let n = lay.lanes[y];
+        let n_next = if down { y + 1 } else { y.wrapping_sub(1) };
+        let n_next = lay.lanes.get(n_next).copied().unwrap_or(n);
+        let fill_to = n.max(n_next) + 2;
         hprev.fill(0);
         hprev[0] = BIG;
-        hprev[dp + 1] = BIG;
+        hprev[n + 1] = BIG;
+        hcur[n + 1] = BIG;
         let mut hmin = 0i16;
         if raw.is_some() {
             rkey.fill(u32::MAX);
@@ -566,18 +671,19 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         for xi in 0..w {
             let x = if down { xi } else { w - 1 - xi };
             let p = y * w + x;
-            let valid = ctx.nd.min(x + 1);
+            let valid = lay.lim[y].min(x + 1);
+            let blk = lay.block(x, y);
             let cost: &[u8] = match &mut costs {
                 Costs::Compute => {
-                    hamming_costs(ctx.cl[p], rrow, w, x, valid, &mut cbuf);
-                    &cbuf
+                    hamming_costs(ctx.cl[p], rrow, w, x, valid, &mut cbuf[..n]);
+                    &cbuf[..n]
                 }
                 Costs::Keep(buf) => {
-                    let c = &mut buf[p * dp..(p + 1) * dp];
+                    let c = &mut buf[blk.clone()];
                     hamming_costs(ctx.cl[p], rrow, w, x, valid, c);
                     c
                 }
-                Costs::Reuse(buf) => &buf[p * dp..(p + 1) * dp],
+                Costs::Reuse(buf) => &buf[blk.clone()],
             };
             let ip = img[p];
             let p2_at = |q: usize| p2_lut[usize::from(ip.abs_diff(img[q]))];
@@ -603,34 +709,37 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
                 } else {
                     p2_lut[0]
                 };
+                let out = &mut cu.l[(x + 1) * s..(x + 2) * s];
                 let m = step(
                     cost,
                     &pr.l[slot * s..(slot + 1) * s],
                     pr.min[slot],
                     p1,
                     p2,
-                    &mut cu.l[(x + 1) * s..(x + 2) * s],
+                    out,
                 );
+                out[n + 1..fill_to].fill(BIG);
                 cu.min[x + 1] = m;
             }
             let o = (x + 1) * s + 1;
             let (lh, lv, ld1, ld2) = (
-                &hcur[1..dp + 1],
-                &cur[0].l[o..o + dp],
-                &cur[1].l[o..o + dp],
-                &cur[2].l[o..o + dp],
+                &hcur[1..n + 1],
+                &cur[0].l[o..o + n],
+                &cur[1].l[o..o + n],
+                &cur[2].l[o..o + n],
             );
             if let Some(sum) = store.as_mut() {
-                let out = &mut sum[p * dp..(p + 1) * dp];
-                for i in 0..dp {
+                let out = &mut sum[blk];
+                for i in 0..n {
                     out[i] = (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
                 }
             } else if let (Some(other), Some(row)) = (other, row_out.as_mut()) {
-                let prev_sum = &other[p * dp..(p + 1) * dp];
-                for i in 0..dp {
+                let prev_sum = &other[blk];
+                let total = &mut total[..n];
+                for i in 0..n {
                     total[i] = prev_sum[i] + (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
                 }
-                wta_pixel(ctx, &total, x, &mut rkey, row);
+                wta_pixel(ctx, total, x, y, &mut rkey, row);
             }
             std::mem::swap(&mut hprev, &mut hcur);
             hmin = mh;
@@ -659,8 +768,15 @@ fn finish_right(rkey: &[u32], right: &mut [u16]) {
 /// in `rkey[w − 1 − x_r]` (the smaller key wins: lowest cost, then lowest disparity,
 /// whatever the visiting order; reversed so that the `d` loop runs forwards and vectorises).
 #[inline(always)]
-fn wta_pixel(ctx: &Ctx<'_>, total: &[u16], x: usize, rkey: &mut [u32], row: &mut RawRow<'_>) {
-    let m = ctx.nd.min(x + 1);
+fn wta_pixel(
+    ctx: &Ctx<'_>,
+    total: &[u16],
+    x: usize,
+    y: usize,
+    rkey: &mut [u32],
+    row: &mut RawRow<'_>,
+) {
+    let m = ctx.layout.lim[y].min(x + 1);
     let sp = &total[..m];
     let base = ctx.w - 1 - x;
     let mut key = u32::MAX;
@@ -1131,7 +1247,11 @@ mod tests {
             let d: Vec<f32> = (0..w * h)
                 .map(|_| {
                     let r = rnd();
-                    if r % 7 == 0 { f32::NAN } else { (r % 40) as f32 * 0.25 }
+                    if r % 7 == 0 {
+                        f32::NAN
+                    } else {
+                        (r % 40) as f32 * 0.25
+                    }
                 })
                 .collect();
             let got = median3x3(&d, w, h);
@@ -1155,5 +1275,59 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn coarse_row_limits_shrink_the_search_and_keep_the_map() {
+        // A ground-plane-like pair: the disparity grows down the image (8 px at the top, 40
+        // at the bottom) and the search covers 96.
+        let (w, h) = (160u32, 96u32);
+        let d = |_: f64, y: f64| 8.0 + 32.0 * y / 95.0;
+        let (l, r) = pair(w, h, 9, d);
+        let full = sgm(&l, &r, &opts(96)).unwrap();
+        let lim_opts = SgmOptions {
+            coarse_row_limits: true,
+            ..opts(96)
+        };
+        let lim = coarse_row_limits(&l, &r, &lim_opts).unwrap();
+        assert_eq!(lim.len(), h as usize);
+        for (y, &m) in lim.iter().enumerate() {
+            // Above the true disparity, below the full range where it is small.
+            assert!(m as f64 > d(0.0, y as f64) + 1.0, "row {y}: {m}");
+            if y < 40 {
+                assert!(m < 60, "row {y}: {m}");
+            }
+        }
+        let run = |t: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+                .install(|| sgm(&l, &r, &lim_opts).unwrap())
+        };
+        let (a, b) = (run(1), run(2));
+        let bits = |m: &DisparityMap| -> Vec<u32> {
+            m.disparity.data().iter().map(|v| v.to_bits()).collect()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        // Away from the borders the limited map agrees with the full one and the truth.
+        let (mut n, mut agree, mut good) = (0, 0, 0);
+        for y in 4..h as usize - 4 {
+            for x in 48..w as usize - 4 {
+                let i = y * w as usize + x;
+                let (p, q) = (a.disparity.data()[i], full.disparity.data()[i]);
+                n += 1;
+                agree += usize::from((p - q).abs() < 0.25);
+                good += usize::from((f64::from(p) - d(x as f64, y as f64)).abs() < 0.5);
+            }
+        }
+        assert!(agree * 100 > n * 98, "agree {agree} of {n}");
+        assert!(good * 100 > n * 95, "good {good} of {n}");
+        // Textureless images are still reported as such.
+        let flat = GrayF32::filled(w, h, 0.5).unwrap();
+        assert!(matches!(
+            sgm(&flat, &r, &lim_opts),
+            Err(SgmError::Textureless { which: "left" })
+        ));
     }
 }

@@ -109,7 +109,9 @@ pub struct TerrainOptions {
     pub max_range_m: f64,
     /// Gridding (method, hole filling, kriging).
     pub grid: GridOptions,
-    /// Matcher; `max_disparity` is replaced per pair by the one of `min_depth_m`.
+    /// Matcher; `max_disparity` is replaced per pair by the one of `min_depth_m`. Row
+    /// limits from a half-resolution pass are on by default: a Navcam looking down at the
+    /// terrain sees near ground (large disparity) only in its lower rows.
     pub sgm: SgmOptions,
     /// Nearest depth searched (sets the disparity range), metres.
     pub min_depth_m: f64,
@@ -147,7 +149,10 @@ impl Default for TerrainOptions {
             half_size_m: 10.0,
             max_range_m: 10.0,
             grid: GridOptions::default(),
-            sgm: SgmOptions::default(),
+            sgm: SgmOptions {
+                coarse_row_limits: true,
+                ..SgmOptions::default()
+            },
             min_depth_m: 1.0,
             sigma_row_px: 0.1,
             min_density: 0.02,

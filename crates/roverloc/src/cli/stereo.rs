@@ -57,6 +57,10 @@ pub struct SgmArgs {
     /// Leave the holes (occlusions, mismatches) empty instead of filling them.
     #[arg(long)]
     pub no_fill: bool,
+    /// Search each row only up to the largest disparity a half-resolution pass finds
+    /// around it (faster where the depth varies with the row, as on terrain).
+    #[arg(long)]
+    pub coarse_row_limits: bool,
 }
 
 impl SgmArgs {
@@ -72,6 +76,7 @@ impl SgmArgs {
             speckle_size: self.speckle_size,
             median: !self.no_median,
             fill_holes: !self.no_fill,
+            coarse_row_limits: self.coarse_row_limits,
             ..SgmOptions::default()
         }
     }
