@@ -8,6 +8,8 @@
 //!   --gain      estimate a gain and bias per window
 //!   --levels N  coarsest pyramid level (default 3)
 //!   --window N  window side (default 21)
+//!   --epsilon E stop when the step is below E pixels (default 0.01)
+//!   --iterations K  at most K iterations per level (default 30)
 //!   --repeat K  time K runs per pair and report the median (default 1)
 //!   --serial    track the points on one thread
 //! ```
@@ -67,6 +69,8 @@ fn main() -> Result<(), Box<dyn Error>> {
             "--gain" => opts.gain_bias = true,
             "--levels" => opts.max_level = value("--levels")?.parse()?,
             "--window" => opts.window = value("--window")?.parse()?,
+            "--epsilon" => opts.epsilon = value("--epsilon")?.parse()?,
+            "--iterations" => opts.max_iterations = value("--iterations")?.parse()?,
             "--repeat" => repeat = value("--repeat")?.parse::<usize>()?.max(1),
             "--serial" => opts.parallel = false,
             _ if a.starts_with("--") => {
@@ -78,7 +82,8 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let Some(list) = list else {
         eprintln!(
-            "usage: klt_pairs [--fb PX] [--gain] [--levels N] [--window N] [--repeat K] [--serial] LIST"
+            "usage: klt_pairs [--fb PX] [--gain] [--levels N] [--window N] [--epsilon E] \
+             [--iterations K] [--repeat K] [--serial] LIST"
         );
         std::process::exit(2);
     };

@@ -54,6 +54,7 @@
 use nalgebra::{Matrix4, Vector4};
 use rayon::prelude::*;
 
+use crate::census::{Kernel, with_simd};
 use crate::image::{GrayF32, ImageError, check_same_size};
 use crate::pyramid::Pyramid;
 
@@ -202,22 +203,12 @@ pub fn track(
         opts,
     });
     let one = |buf: &mut Scratch, p: &[f64; 2]| {
-        let mut r = fwd.track_point(*p, None, buf);
-        if let (Some(b), Some(max), TrackStatus::Tracked) = (&bwd, opts.max_fb_error, r.status) {
-            // Track back from the new position, starting from the reverse flow.
-            let guess = [p[0] - r.point[0], p[1] - r.point[1]];
-            let back = b.track_point(r.point, Some(guess), buf);
-            let error = if back.is_tracked() {
-                (back.point[0] - p[0]).hypot(back.point[1] - p[1])
-            } else {
-                f64::INFINITY
-            };
-            r.fb_error = Some(error);
-            if error.is_nan() || error > max {
-                r.status = TrackStatus::Lost(LostReason::ForwardBackward { error });
-            }
-        }
-        r
+        with_simd(PointJob {
+            fwd: &fwd,
+            bwd: bwd.as_ref(),
+            p: *p,
+            buf,
+        })
     };
     // Visit the points in raster order of their coarse cells, so that neighbouring windows
     // are tracked one after the other and share cache lines; the results go back in input
@@ -263,6 +254,40 @@ struct Tracker<'a> {
     opts: &'a KltOptions,
 }
 
+/// One point, forward (and back when the check is on), as a [`Kernel`] so that all its loops
+/// are compiled for the instruction set chosen at run time.
+struct PointJob<'a> {
+    fwd: &'a Tracker<'a>,
+    bwd: Option<&'a Tracker<'a>>,
+    p: [f64; 2],
+    buf: &'a mut Scratch,
+}
+
+impl Kernel for PointJob<'_> {
+    type Output = TrackResult;
+
+    #[inline(always)]
+    fn run(self) -> TrackResult {
+        let Self { fwd, bwd, p, buf } = self;
+        let mut r = fwd.track_point(p, None, buf);
+        if let (Some(b), Some(max), TrackStatus::Tracked) = (bwd, fwd.opts.max_fb_error, r.status) {
+            // Track back from the new position, starting from the reverse flow.
+            let guess = [p[0] - r.point[0], p[1] - r.point[1]];
+            let back = b.track_point(r.point, Some(guess), buf);
+            let error = if back.is_tracked() {
+                (back.point[0] - p[0]).hypot(back.point[1] - p[1])
+            } else {
+                f64::INFINITY
+            };
+            r.fb_error = Some(error);
+            if error.is_nan() || error > max {
+                r.status = TrackStatus::Lost(LostReason::ForwardBackward { error });
+            }
+        }
+        r
+    }
+}
+
 /// Scharr's smoothing taps (module [`crate::gradient`]); the derivative taps are `[−½, 0, ½]`.
 const SCHARR_SMOOTH: [f32; 3] = [3.0 / 16.0, 10.0 / 16.0, 3.0 / 16.0];
 
@@ -280,6 +305,7 @@ struct WindowGrid {
 }
 
 impl WindowGrid {
+    #[inline(always)]
     fn new(cx: f64, cy: f64, r: usize) -> Self {
         let (fx0, fy0) = ((cx - r as f64).floor(), (cy - r as f64).floor());
         let (ax, ay) = ((cx - r as f64 - fx0) as f32, (cy - r as f64 - fy0) as f32);
@@ -294,64 +320,40 @@ impl WindowGrid {
             ],
         }
     }
+}
 
-    /// Calls `f(j, a, b)` for the rows `j < n` of the window on `img`, where `a` and `b` are
-    /// the `ns + 1` source samples of image rows `y0 + j` and `y0 + j + 1` from column `x0`
-    /// (slices of the image where the support is inside, copies with replicated borders in
-    /// `tmp` — `2 (ns + 1)` samples — otherwise).
-    #[inline(always)]
-    fn rows(
-        &self,
-        img: &GrayF32,
-        n: usize,
-        ns: usize,
-        tmp: &mut [f32],
-        mut f: impl FnMut(usize, &[f32], &[f32]),
-    ) {
-        let (w, h) = (i64::from(img.width()), i64::from(img.height()));
-        let data = img.data();
-        if self.x0 >= 0 && self.y0 >= 0 && self.x0 + (ns as i64) < w && self.y0 + (n as i64) < h {
-            let stride = w as usize;
-            let mut base = self.y0 as usize * stride + self.x0 as usize;
-            for j in 0..n {
-                f(
-                    j,
-                    &data[base..=base + ns],
-                    &data[base + stride..=base + stride + ns],
-                );
-                base += stride;
-            }
-        } else if self.x0 >= 0 && self.x0 + (ns as i64) < w {
-            // Only rows outside: clamp the row index, slice the columns.
-            let x0 = self.x0 as usize;
-            for j in 0..n {
-                let y = self.y0 + j as i64;
-                let ra = img.row(y.clamp(0, h - 1) as u32);
-                let rb = img.row((y + 1).clamp(0, h - 1) as u32);
-                f(j, &ra[x0..=x0 + ns], &rb[x0..=x0 + ns]);
-            }
-        } else {
-            // Columns outside: copy the part inside and replicate the edge samples.
-            let m = ns as i64 + 1;
-            let lo = (-self.x0).clamp(0, m) as usize;
-            let hi = (w - self.x0).clamp(lo as i64, m) as usize;
-            let (ta, tb) = tmp[..2 * (ns + 1)].split_at_mut(ns + 1);
-            for j in 0..n {
-                let y = self.y0 + j as i64;
-                let ra = img.row(y.clamp(0, h - 1) as u32);
-                let rb = img.row((y + 1).clamp(0, h - 1) as u32);
-                for (t, r) in [(&mut *ta, ra), (&mut *tb, rb)] {
-                    t[..lo].fill(r[0]);
-                    if hi > lo {
-                        let s0 = (self.x0 + lo as i64) as usize;
-                        t[lo..hi].copy_from_slice(&r[s0..s0 + hi - lo]);
-                    }
-                    t[hi..].fill(r[r.len() - 1]);
-                }
-                f(j, ta, tb);
-            }
-        }
+/// The `rows × cols` samples of `img` from column `x0`, row `y0`, as a slice and its row
+/// stride: a view of the image where they all lie inside it, otherwise a copy into `buf`
+/// (at least `rows · cols` long) with the coordinates clamped to the image (replicated
+/// borders).
+#[inline(always)]
+fn support<'a>(
+    img: &'a GrayF32,
+    x0: i64,
+    y0: i64,
+    cols: usize,
+    rows: usize,
+    buf: &'a mut [f32],
+) -> (&'a [f32], usize) {
+    let (w, h) = (i64::from(img.width()), i64::from(img.height()));
+    if x0 >= 0 && y0 >= 0 && x0 + cols as i64 <= w && y0 + rows as i64 <= h {
+        let s = w as usize;
+        let start = y0 as usize * s + x0 as usize;
+        return (&img.data()[start..start + (rows - 1) * s + cols], s);
     }
+    let buf = &mut buf[..rows * cols];
+    let lo = (-x0).clamp(0, cols as i64) as usize;
+    let hi = (w - x0).clamp(lo as i64, cols as i64) as usize;
+    for (j, out) in buf.chunks_exact_mut(cols).enumerate() {
+        let r = img.row((y0 + j as i64).clamp(0, h - 1) as u32);
+        out[..lo].fill(r[0]);
+        if hi > lo {
+            let s0 = (x0 + lo as i64) as usize;
+            out[lo..hi].copy_from_slice(&r[s0..s0 + hi - lo]);
+        }
+        out[hi..].fill(r[r.len() - 1]);
+    }
+    (buf, cols)
 }
 
 /// Bilinear interpolation of one padded row: the `ns` outputs `out` from the `ns + 1`
@@ -451,6 +453,15 @@ fn chunk(s: &[f32], c: usize) -> &[f32; LANES] {
         .expect("chunk inside")
 }
 
+/// The half-open range of window pixels `k < n` (columns or rows) whose bilinear support
+/// `x0 + k, x0 + k + 1` lies inside `0 ..= size − 1`.
+#[inline(always)]
+fn inside_range(x0: i64, n: usize, size: u32) -> (usize, usize) {
+    let lo = (-x0).clamp(0, n as i64);
+    let hi = (i64::from(size) - 1 - x0).clamp(lo, n as i64);
+    (lo as usize, hi as usize)
+}
+
 /// Per-level outcome of the iterations.
 enum LevelOutcome {
     /// Converged or ran out of iterations; the flow and the iteration count.
@@ -462,6 +473,7 @@ enum LevelOutcome {
 }
 
 impl Tracker<'_> {
+    #[inline(always)]
     fn track_point(&self, p: [f64; 2], guess: Option<[f64; 2]>, buf: &mut Scratch) -> TrackResult {
         let lost = |reason, point| TrackResult {
             point,
@@ -537,11 +549,11 @@ impl Tracker<'_> {
     }
 
     /// Gauss–Newton iterations at level `l` for the point `pl` (level pixels) from flow `d`.
+    #[inline(always)]
     fn track_level(&self, l: usize, pl: [f64; 2], d0: [f64; 2], buf: &mut Scratch) -> LevelOutcome {
         let opts = self.opts;
         let (n, ns) = (buf.n, buf.ns);
         let r = n / 2;
-        let np = (n * n) as f64;
         let grid = WindowGrid::new(pl[0], pl[1], r);
         let Scratch {
             t,
@@ -550,47 +562,70 @@ impl Tracker<'_> {
             mask,
             irow,
             patch,
-            tmp,
+            border,
             col_sums,
             ..
         } = buf;
+        let from = &self.from.levels[l];
+        // Window pixels whose bilinear support lies inside the image: columns `k0..k1`, rows
+        // `j0..j1`. The others get zero gradient (and, with gain and bias, zero Jacobian), so
+        // that samples from beyond the border do not count, as in OpenCV.
+        let (k0, k1) = inside_range(grid.x0, n, from.width());
+        let (j0, j1) = inside_range(grid.y0, n, from.height());
+        if k0 >= k1 || j0 >= j1 {
+            return LevelOutcome::IllConditioned;
+        }
+        mask.fill(0.0);
+        mask[k0..k1].fill(1.0);
+        let np = ((k1 - k0) * (j1 - j0)) as f64;
         // Template and its Scharr gradients, rows padded with zeros to `ns`: the window grown
         // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2`), and the
         // 3 × 3 derivative filters run on that patch, which equals interpolating the
         // gradient images (the two are linear and commute) at a third of the memory traffic.
         let ps = ns + 2;
-        WindowGrid::new(pl[0], pl[1], r + 1).rows(
-            &self.from.levels[l],
-            n + 2,
-            ps,
-            tmp,
-            |j, a, b| interpolate_row(a, b, grid.w, &mut patch[j * ps..(j + 1) * ps]),
-        );
+        {
+            let (src, st) = support(from, grid.x0 - 1, grid.y0 - 1, ps + 1, n + 3, border);
+            for (j, out) in patch.chunks_exact_mut(ps).enumerate() {
+                let a = &src[j * st..j * st + ps + 1];
+                let b = &src[(j + 1) * st..(j + 1) * st + ps + 1];
+                interpolate_row(a, b, grid.w, out);
+            }
+        }
         let [s0, s1, s2] = SCHARR_SMOOTH;
         for j in 0..n {
-            let p0 = &patch[j * ps..(j + 1) * ps];
-            let p1 = &patch[(j + 1) * ps..(j + 2) * ps];
-            let p2 = &patch[(j + 2) * ps..(j + 3) * ps];
             let row = j * ns..(j + 1) * ns;
             let (tr, xr, yr) = (&mut t[row.clone()], &mut gx[row.clone()], &mut gy[row]);
-            for k in 0..ns {
-                tr[k] = p1[k + 1];
-                xr[k] = 0.5
-                    * (s0 * (p0[k + 2] - p0[k])
-                        + s1 * (p1[k + 2] - p1[k])
-                        + s2 * (p2[k + 2] - p2[k]));
-                yr[k] = 0.5
-                    * (s0 * (p2[k] - p0[k])
-                        + s1 * (p2[k + 1] - p0[k + 1])
-                        + s2 * (p2[k + 2] - p0[k + 2]));
+            if !(j0..j1).contains(&j) {
+                tr.fill(0.0);
+                xr.fill(0.0);
+                yr.fill(0.0);
+                continue;
             }
-            tr[n..].fill(0.0);
-            xr[n..].fill(0.0);
-            yr[n..].fill(0.0);
+            // The three patch rows, each at column offsets 0, 1 and 2 (sliced to `ns` so the
+            // loop has no bounds checks and vectorises).
+            let cut = |j: usize| {
+                let p = &patch[j * ps..(j + 1) * ps];
+                (&p[..ns], &p[1..=ns], &p[2..ns + 2])
+            };
+            let ((p00, _, p02), (p10, p11, p12), (p20, p21, p22)) =
+                (cut(j), cut(j + 1), cut(j + 2));
+            let (p01, tr, xr, yr) = (&cut(j).1[..ns], &mut tr[..ns], &mut xr[..ns], &mut yr[..ns]);
+            for k in 0..ns {
+                tr[k] = p11[k];
+                xr[k] = 0.5
+                    * (s0 * (p02[k] - p00[k]) + s1 * (p12[k] - p10[k]) + s2 * (p22[k] - p20[k]));
+                yr[k] = 0.5
+                    * (s0 * (p20[k] - p00[k]) + s1 * (p21[k] - p01[k]) + s2 * (p22[k] - p02[k]));
+            }
+            for k in (0..k0).chain(k1..ns) {
+                tr[k] = 0.0;
+                xr[k] = 0.0;
+                yr[k] = 0.0;
+            }
         }
         let (t, gx, gy, mask) = (&*t, &*gx, &*gy, &*mask);
         let mut acc = [[0.0f32; LANES]; 3];
-        for c in 0..n * ns / LANES {
+        for c in j0 * ns / LANES..j1 * ns / LANES {
             let (x, y) = (chunk(gx, c), chunk(gy, c));
             for k in 0..LANES {
                 acc[0][k] += x[k] * x[k];
@@ -599,8 +634,10 @@ impl Tracker<'_> {
             }
         }
         let [a, b, c] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
+        // The threshold is on the mean over the whole window (OpenCV's `minEigThreshold`).
         let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
-        if min_eig.is_nan() || min_eig / np < opts.min_eigenvalue || min_eig <= 0.0 {
+        let area = (n * n) as f64;
+        if min_eig.is_nan() || min_eig / area < opts.min_eigenvalue || min_eig <= 0.0 {
             return LevelOutcome::IllConditioned;
         }
         // Hessian inverse: spatial 2 × 2, or 4 × 4 with gain and bias.
@@ -608,7 +645,7 @@ impl Tracker<'_> {
         let h2 = [c / det, -b / det, a / det];
         let h4 = if opts.gain_bias {
             let mut acc = [[0.0f32; LANES]; 6];
-            for ch in 0..n * ns / LANES {
+            for ch in j0 * ns / LANES..j1 * ns / LANES {
                 let (tv, x, y) = (chunk(t, ch), chunk(gx, ch), chunk(gy, ch));
                 for k in 0..LANES {
                     acc[0][k] += tv[k];
@@ -637,6 +674,9 @@ impl Tracker<'_> {
         let mut prev_step = [0.0f64; 2];
         let eps2 = opts.epsilon * opts.epsilon;
         let rf = r as f64;
+        // Rows of the next image the window's rows `j0..j1` read: `j1 − j0 + 1`, `ns + 1`
+        // samples each.
+        let (rows, cols) = (j1 - j0 + 1, ns + 1);
         let mut it = 0;
         while it < opts.max_iterations {
             let (qx, qy) = (pl[0] + d[0], pl[1] + d[1]);
@@ -646,15 +686,17 @@ impl Tracker<'_> {
             }
             let g = WindowGrid::new(qx, qy, r);
             it += 1;
+            let (src, st) = support(level, g.x0, g.y0 + j0 as i64, cols, rows, border);
             let step = if let Some(hi) = &h4 {
                 let mut acc = [[0.0f32; LANES]; 4];
-                g.rows(level, n, ns, tmp, |j, ra, rb| {
-                    interpolate_row(ra, rb, g.w, irow);
+                for j in j0..j1 {
+                    let o = (j - j0) * st;
+                    interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
                     let row = j * ns..(j + 1) * ns;
                     let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
                     let s = row_sums([x, y, tv, mask], irow, tv, gain, bias);
                     add_lanes(&mut acc, &s);
-                });
+                }
                 let [bx, by, bt, b1] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
                 let v = hi * Vector4::new(bx, by, bt, b1);
                 gain += v[2] as f32;
@@ -670,11 +712,20 @@ impl Tracker<'_> {
                 let (sx, sy) = col_sums.split_at_mut(ns);
                 sx.fill(0.0);
                 sy.fill(0.0);
-                g.rows(level, n, ns, tmp, |j, ra, rb| {
+                for j in j0..j1 {
+                    let o = (j - j0) * st;
                     let row = j * ns..(j + 1) * ns;
-                    let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
-                    accumulate_row2(ra, rb, g.w, tv, x, y, sx, sy);
-                });
+                    accumulate_row2(
+                        &src[o..o + cols],
+                        &src[o + st..o + st + cols],
+                        g.w,
+                        &t[row.clone()],
+                        &gx[row.clone()],
+                        &gy[row],
+                        sx,
+                        sy,
+                    );
+                }
                 let (bx, by) = (f64::from(lane_sum(sx)), f64::from(lane_sum(sy)));
                 [h2[0] * bx + h2[1] * by, h2[1] * bx + h2[2] * by]
             };
@@ -702,11 +753,13 @@ impl Tracker<'_> {
             prev_step = step;
         }
         if l == 0 {
-            // Residual at the final position.
+            // Mean absolute residual over the counted pixels at the final position.
             let g = WindowGrid::new(pl[0] + d[0], pl[1] + d[1], r);
+            let (src, st) = support(level, g.x0, g.y0 + j0 as i64, cols, rows, border);
             let mut acc = [0.0f32; LANES];
-            g.rows(level, n, ns, tmp, |j, ra, rb| {
-                interpolate_row(ra, rb, g.w, irow);
+            for j in j0..j1 {
+                let o = (j - j0) * st;
+                interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
                 let tv = &t[j * ns..(j + 1) * ns];
                 let (iv, _) = irow.as_chunks::<LANES>();
                 let (tv, _) = tv.as_chunks::<LANES>();
@@ -716,8 +769,8 @@ impl Tracker<'_> {
                         acc[k] += m[k] * (iv[k] - gain * tv[k] - bias).abs();
                     }
                 }
-            });
-            let m = acc.iter().sum::<f32>() / (n * n) as f32;
+            }
+            let m = acc.iter().sum::<f32>() / np as f32;
             buf.residual = if m.is_finite() { m } else { f32::MAX };
         }
         LevelOutcome::Done(d, it)
@@ -733,8 +786,8 @@ fn finite_or(q: [f64; 2], p: [f64; 2]) -> [f64; 2] {
 }
 
 /// Per-thread buffers, reused from point to point: the template and its gradients (rows
-/// padded with zeros to `ns`, a multiple of [`LANES`]), the mask of the real columns, and
-/// the border copies of [`WindowGrid::rows`].
+/// padded with zeros to `ns`, a multiple of [`LANES`]), the mask of the counted columns, the
+/// interpolated patch, and the border copies of [`support`].
 struct Scratch {
     n: usize,
     ns: usize,
@@ -744,7 +797,7 @@ struct Scratch {
     mask: Vec<f32>,
     irow: Vec<f32>,
     patch: Vec<f32>,
-    tmp: Vec<f32>,
+    border: Vec<f32>,
     col_sums: Vec<f32>,
     residual: f32,
 }
@@ -752,18 +805,16 @@ struct Scratch {
 impl Scratch {
     fn new(n: usize) -> Self {
         let ns = n.div_ceil(LANES) * LANES;
-        let mut mask = vec![0.0; ns];
-        mask[..n].fill(1.0);
         Self {
             n,
             ns,
             t: vec![0.0; n * ns],
             gx: vec![0.0; n * ns],
             gy: vec![0.0; n * ns],
-            mask,
+            mask: vec![0.0; ns],
             irow: vec![0.0; ns],
             patch: vec![0.0; (n + 2) * (ns + 2)],
-            tmp: vec![0.0; 2 * (ns + 3)],
+            border: vec![0.0; (n + 3) * (ns + 3)],
             col_sums: vec![0.0; 2 * ns],
             residual: 0.0,
         }
