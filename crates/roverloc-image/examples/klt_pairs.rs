@@ -11,7 +11,7 @@
 //!   --epsilon E stop when the step is below E pixels (default 0.01)
 //!   --iterations K  at most K iterations per level (default 30)
 //!   --repeat K  time K runs per pair and report the median (default 1)
-//!   --serial    track the points on one thread
+//!   --serial    one thread for everything (pyramids included): a one-thread rayon pool
 //! ```
 //! Points files hold `x,y` per line (a non-numeric first line is a header). Output files get
 //! `x,y,tracked,reason,residual,fb_error` per input point, in order; `residual` is × 255
@@ -28,7 +28,7 @@ use roverloc_image::io::read_gray;
 use roverloc_image::klt::{KltOptions, LostReason, TrackStatus, track};
 use roverloc_image::pyramid::Pyramid;
 
-fn read_points(path: &str) -> Result<Vec<[f64; 2]>, Box<dyn Error>> {
+fn read_points(path: &str) -> Result<Vec<[f64; 2]>, Box<dyn Error + Send + Sync>> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     let mut pts = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -54,7 +54,7 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn main() -> Result<(), Box<dyn Error>> {
+fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
     let mut opts = KltOptions {
         max_fb_error: None,
         ..KltOptions::default()
@@ -87,7 +87,17 @@ fn main() -> Result<(), Box<dyn Error>> {
         );
         std::process::exit(2);
     };
-    let text = std::fs::read_to_string(&list).map_err(|e| format!("{list}: {e}"))?;
+    if !opts.parallel {
+        // Pyramids and tracking alike on this one thread (OpenCV's `setNumThreads(1)`).
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        return pool.install(|| run(&list, &opts, repeat));
+    }
+    run(&list, &opts, repeat)
+}
+
+fn run(list: &str, opts: &KltOptions, repeat: usize) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let opts = opts.clone();
+    let text = std::fs::read_to_string(list).map_err(|e| format!("{list}: {e}"))?;
     let (mut all_total, mut all_track) = (Vec::new(), Vec::new());
     for (i, line) in text
         .lines()

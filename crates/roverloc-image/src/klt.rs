@@ -302,6 +302,7 @@ struct WindowGrid {
     x0: i64,
     y0: i64,
     w: [f32; 4],
+    frac: [f32; 2],
 }
 
 impl WindowGrid {
@@ -318,6 +319,7 @@ impl WindowGrid {
                 (1.0 - ax) * ay,
                 ax * ay,
             ],
+            frac: [ax, ay],
         }
     }
 }
@@ -397,30 +399,125 @@ fn row_sums<const M: usize>(
     acc
 }
 
-/// `sx += ∂T/∂x · e` and `sy += ∂T/∂y · e` column by column over one padded row, with
-/// `e = I − T` and `I` interpolated from the source rows `a` and `b` (per-column sums, not a
-/// reduction, so the loop vectorises without reordering any sum).
+/// `(Σ ∂T/∂x · I, Σ ∂T/∂y · I)` over the window rows `rows`, for rows of `C · LANES` padded
+/// columns, with `I` the next image interpolated bilinearly at fractional offsets `(ax, ay)`
+/// from the source rows `src` (stride `st`; the source row of the first window row first):
+/// each source row is interpolated horizontally once, `h = r₀ + ax (r₁ − r₀)`, and each
+/// window row vertically from two of those, `I = h₀ + ay (h₁ − h₀)`. Per-column sums over the
+/// rows, then [`lane_sum`], kept in registers; [`window_sums_any`] does the same arithmetic
+/// in the same order for any width.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn accumulate_row2(
-    a: &[f32],
-    b: &[f32],
-    w: [f32; 4],
+fn window_sums<const C: usize>(
+    src: &[f32],
+    st: usize,
+    [ax, ay]: [f32; 2],
+    rows: std::ops::Range<usize>,
+    gx: &[f32],
+    gy: &[f32],
+) -> (f32, f32) {
+    let ns = C * LANES;
+    let mut sx = [[0.0f32; LANES]; C];
+    let mut sy = [[0.0f32; LANES]; C];
+    let j0 = rows.start;
+    let mut h0 = horizontal::<C>(&src[..=ns], ax);
+    for j in rows {
+        let o = (j - j0 + 1) * st;
+        let h1 = horizontal::<C>(&src[o..=o + ns], ax);
+        let (xr, yr) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+        for c in 0..C {
+            let (xv, yv) = (
+                &xr[c * LANES..(c + 1) * LANES],
+                &yr[c * LANES..(c + 1) * LANES],
+            );
+            for k in 0..LANES {
+                let i = h0[c][k] + ay * (h1[c][k] - h0[c][k]);
+                sx[c][k] += xv[k] * i;
+                sy[c][k] += yv[k] * i;
+            }
+        }
+        h0 = h1;
+    }
+    (lane_sum(sx.as_flattened()), lane_sum(sy.as_flattened()))
+}
+
+/// `r₀ + ax (r₁ − r₀)` for the `C · LANES` column pairs of the `C · LANES + 1` samples `r`.
+#[inline(always)]
+fn horizontal<const C: usize>(r: &[f32], ax: f32) -> [[f32; LANES]; C] {
+    let mut h = [[0.0f32; LANES]; C];
+    for (c, h) in h.iter_mut().enumerate() {
+        let (r0, r1) = (
+            &r[c * LANES..(c + 1) * LANES],
+            &r[c * LANES + 1..=(c + 1) * LANES],
+        );
+        for k in 0..LANES {
+            h[k] = r0[k] + ax * (r1[k] - r0[k]);
+        }
+    }
+    h
+}
+
+/// [`window_sums`] for any padded width `ns` (a multiple of [`LANES`]), with the sums and the
+/// interpolated rows in `work` (at least `4 ns` long) instead of registers.
+#[inline(always)]
+fn window_sums_any(
+    src: &[f32],
+    st: usize,
+    [ax, ay]: [f32; 2],
+    rows: std::ops::Range<usize>,
+    gx: &[f32],
+    gy: &[f32],
+    ns: usize,
+    work: &mut [f32],
+) -> (f32, f32) {
+    let (sums, h) = work[..4 * ns].split_at_mut(2 * ns);
+    let (sx, sy) = sums.split_at_mut(ns);
+    let (h0, h1) = h.split_at_mut(ns);
+    sx.fill(0.0);
+    sy.fill(0.0);
+    let hrow = |o: usize, h: &mut [f32]| {
+        let (r0, r1) = (&src[o..o + ns], &src[o + 1..=o + ns]);
+        for k in 0..ns {
+            h[k] = r0[k] + ax * (r1[k] - r0[k]);
+        }
+    };
+    let j0 = rows.start;
+    hrow(0, h0);
+    for j in rows {
+        hrow((j - j0 + 1) * st, h1);
+        let (xr, yr) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+        for k in 0..ns {
+            let i = h0[k] + ay * (h1[k] - h0[k]);
+            sx[k] += xr[k] * i;
+            sy[k] += yr[k] * i;
+        }
+        h0.copy_from_slice(h1);
+    }
+    (lane_sum(sx), lane_sum(sy))
+}
+
+/// `(Σ ∂T/∂x · T, Σ ∂T/∂y · T)` over the window rows `rows`, summed like [`window_sums`]
+/// (per column over the rows, then [`lane_sum`]), with `work` at least `2 ns` long.
+#[inline(always)]
+fn template_sums(
+    rows: std::ops::Range<usize>,
     t: &[f32],
     gx: &[f32],
     gy: &[f32],
-    sx: &mut [f32],
-    sy: &mut [f32],
-) {
-    let ns = t.len();
-    let (a0, a1, b0, b1) = (&a[..ns], &a[1..=ns], &b[..ns], &b[1..=ns]);
-    let (gx, gy, sx, sy) = (&gx[..ns], &gy[..ns], &mut sx[..ns], &mut sy[..ns]);
-    let [w00, w01, w10, w11] = w;
-    for k in 0..ns {
-        let e = w00 * a0[k] + w01 * a1[k] + w10 * b0[k] + w11 * b1[k] - t[k];
-        sx[k] += gx[k] * e;
-        sy[k] += gy[k] * e;
+    ns: usize,
+    work: &mut [f32],
+) -> (f32, f32) {
+    let (sx, sy) = work[..2 * ns].split_at_mut(ns);
+    sx.fill(0.0);
+    sy.fill(0.0);
+    for j in rows {
+        let row = j * ns..(j + 1) * ns;
+        let (tr, xr, yr) = (&t[row.clone()], &gx[row.clone()], &gy[row]);
+        for k in 0..ns {
+            sx[k] += xr[k] * tr[k];
+            sy[k] += yr[k] * tr[k];
+        }
     }
+    (lane_sum(sx), lane_sum(sy))
 }
 
 /// Sum of a padded row, in a fixed order.
@@ -563,7 +660,7 @@ impl Tracker<'_> {
             irow,
             patch,
             border,
-            col_sums,
+            work,
             ..
         } = buf;
         let from = &self.from.levels[l];
@@ -582,7 +679,7 @@ impl Tracker<'_> {
         // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2`), and the
         // 3 × 3 derivative filters run on that patch, which equals interpolating the
         // gradient images (the two are linear and commute) at a third of the memory traffic.
-        let ps = ns + 2;
+        let ps = (ns + 2).div_ceil(LANES) * LANES;
         {
             let (src, st) = support(from, grid.x0 - 1, grid.y0 - 1, ps + 1, n + 3, border);
             for (j, out) in patch.chunks_exact_mut(ps).enumerate() {
@@ -624,16 +721,22 @@ impl Tracker<'_> {
             }
         }
         let (t, gx, gy, mask) = (&*t, &*gx, &*gy, &*mask);
-        let mut acc = [[0.0f32; LANES]; 3];
-        for c in j0 * ns / LANES..j1 * ns / LANES {
-            let (x, y) = (chunk(gx, c), chunk(gy, c));
-            for k in 0..LANES {
-                acc[0][k] += x[k] * x[k];
-                acc[1][k] += x[k] * y[k];
-                acc[2][k] += y[k] * y[k];
+        // Per-column sums over the rows, then [`lane_sum`] (vectorised, a fixed order).
+        let (sxx, rest) = work[..3 * ns].split_at_mut(ns);
+        let (sxy, syy) = rest.split_at_mut(ns);
+        sxx.fill(0.0);
+        sxy.fill(0.0);
+        syy.fill(0.0);
+        for j in j0..j1 {
+            let (x, y) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+            for k in 0..ns {
+                sxx[k] += x[k] * x[k];
+                sxy[k] += x[k] * y[k];
+                syy[k] += y[k] * y[k];
             }
         }
-        let [a, b, c] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
+        let acc = [lane_sum(sxx), lane_sum(sxy), lane_sum(syy)];
+        let [a, b, c] = acc.map(f64::from);
         // The threshold is on the mean over the whole window (OpenCV's `minEigThreshold`).
         let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
         let area = (n * n) as f64;
@@ -667,6 +770,9 @@ impl Tracker<'_> {
         } else {
             None
         };
+        // `b = Σ ∇T (I − T)`: the template part once per level.
+        let (tx, ty) = template_sums(j0..j1, t, gx, gy, ns, work);
+        let (tx, ty) = (f64::from(tx), f64::from(ty));
         let level = &self.to.levels[l];
         let (lw, lh) = (f64::from(level.width()), f64::from(level.height()));
         let (mut gain, mut bias) = (1.0f32, 0.0f32);
@@ -709,24 +815,15 @@ impl Tracker<'_> {
                 let g = f64::from(gain);
                 [v[0] / g, v[1] / g]
             } else {
-                let (sx, sy) = col_sums.split_at_mut(ns);
-                sx.fill(0.0);
-                sy.fill(0.0);
-                for j in j0..j1 {
-                    let o = (j - j0) * st;
-                    let row = j * ns..(j + 1) * ns;
-                    accumulate_row2(
-                        &src[o..o + cols],
-                        &src[o + st..o + st + cols],
-                        g.w,
-                        &t[row.clone()],
-                        &gx[row.clone()],
-                        &gy[row],
-                        sx,
-                        sy,
-                    );
-                }
-                let (bx, by) = (f64::from(lane_sum(sx)), f64::from(lane_sum(sy)));
+                let f = g.frac;
+                let (bx, by) = match ns / LANES {
+                    1 => window_sums::<1>(src, st, f, j0..j1, gx, gy),
+                    2 => window_sums::<2>(src, st, f, j0..j1, gx, gy),
+                    3 => window_sums::<3>(src, st, f, j0..j1, gx, gy),
+                    4 => window_sums::<4>(src, st, f, j0..j1, gx, gy),
+                    _ => window_sums_any(src, st, f, j0..j1, gx, gy, ns, work),
+                };
+                let (bx, by) = (f64::from(bx) - tx, f64::from(by) - ty);
                 [h2[0] * bx + h2[1] * by, h2[1] * bx + h2[2] * by]
             };
             if !(step[0].is_finite() && step[1].is_finite()) {
@@ -798,7 +895,7 @@ struct Scratch {
     irow: Vec<f32>,
     patch: Vec<f32>,
     border: Vec<f32>,
-    col_sums: Vec<f32>,
+    work: Vec<f32>,
     residual: f32,
 }
 
@@ -813,9 +910,9 @@ impl Scratch {
             gy: vec![0.0; n * ns],
             mask: vec![0.0; ns],
             irow: vec![0.0; ns],
-            patch: vec![0.0; (n + 2) * (ns + 2)],
-            border: vec![0.0; (n + 3) * (ns + 3)],
-            col_sums: vec![0.0; 2 * ns],
+            patch: vec![0.0; (n + 2) * (ns + 2).div_ceil(LANES) * LANES],
+            border: vec![0.0; (n + 3) * ((ns + 2).div_ceil(LANES) * LANES + 1)],
+            work: vec![0.0; 4 * ns],
             residual: 0.0,
         }
     }
