@@ -363,7 +363,7 @@ fn support<'a>(
 #[inline(always)]
 fn interpolate_row(a: &[f32], b: &[f32], w: [f32; 4], out: &mut [f32]) {
     let ns = out.len();
-    let (a0, a1, b0, b1) = (&a[..ns], &a[1..=ns], &b[..ns], &b[1..=ns]);
+    let (a0, a1, b0, b1) = (&a[..ns], &a[1..ns + 1], &b[..ns], &b[1..ns + 1]);
     let [w00, w01, w10, w11] = w;
     for k in 0..ns {
         out[k] = w00 * a0[k] + w01 * a1[k] + w10 * b0[k] + w11 * b1[k];
@@ -419,10 +419,10 @@ fn window_sums<const C: usize>(
     let mut sx = [[0.0f32; LANES]; C];
     let mut sy = [[0.0f32; LANES]; C];
     let j0 = rows.start;
-    let mut h0 = horizontal::<C>(&src[..=ns], ax);
+    let mut h0 = horizontal::<C>(&src[..ns + 1], ax);
     for j in rows {
         let o = (j - j0 + 1) * st;
-        let h1 = horizontal::<C>(&src[o..=o + ns], ax);
+        let h1 = horizontal::<C>(&src[o..o + ns + 1], ax);
         let (xr, yr) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
         for c in 0..C {
             let (xv, yv) = (
@@ -447,7 +447,7 @@ fn horizontal<const C: usize>(r: &[f32], ax: f32) -> [[f32; LANES]; C] {
     for (c, h) in h.iter_mut().enumerate() {
         let (r0, r1) = (
             &r[c * LANES..(c + 1) * LANES],
-            &r[c * LANES + 1..=(c + 1) * LANES],
+            &r[c * LANES + 1..(c + 1) * LANES + 1],
         );
         for k in 0..LANES {
             h[k] = r0[k] + ax * (r1[k] - r0[k]);
@@ -475,7 +475,7 @@ fn window_sums_any(
     sx.fill(0.0);
     sy.fill(0.0);
     let hrow = |o: usize, h: &mut [f32]| {
-        let (r0, r1) = (&src[o..o + ns], &src[o + 1..=o + ns]);
+        let (r0, r1) = (&src[o..o + ns], &src[o + 1..o + ns + 1]);
         for k in 0..ns {
             h[k] = r0[k] + ax * (r1[k] - r0[k]);
         }
@@ -520,6 +520,69 @@ fn template_sums(
     (lane_sum(sx), lane_sum(sy))
 }
 
+/// The normal equations of one Gauss–Newton step over the window pixels in the column range
+/// `cols` and row range `rows` only (the slow path for windows that reach past the next
+/// image's border): per-column sums, then [`lane_sum`], of `[xx, xy, yy, x e, y e, x t, y t,
+/// t t, x, y, t, 1, t e, e]` with `x, y = ∂T/∂x, ∂T/∂y`, `t = T`, `e = I − gain · T − bias`,
+/// `I` interpolated from the source rows `src` (stride `st`, the row of window row `j_src`
+/// first). `mask` (`ns`) and `work` (`14 ns`) are scratch.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn clipped_sums(
+    src: &[f32],
+    st: usize,
+    w: [f32; 4],
+    rows: std::ops::Range<usize>,
+    j_src: usize,
+    cols: std::ops::Range<usize>,
+    [t, gx, gy]: [&[f32]; 3],
+    [gain, bias]: [f32; 2],
+    mask: &mut [f32],
+    irow: &mut [f32],
+    work: &mut [f32],
+) -> [f64; 14] {
+    let ns = mask.len();
+    mask.fill(0.0);
+    mask[cols].fill(1.0);
+    let work = &mut work[..14 * ns];
+    work.fill(0.0);
+    let mut s: [&mut [f32]; 14] = {
+        let mut it = work.chunks_exact_mut(ns);
+        std::array::from_fn(|_| it.next().expect("14 rows"))
+    };
+    for j in rows {
+        let o = (j - j_src) * st;
+        interpolate_row(&src[o..o + ns + 1], &src[o + st..o + st + ns + 1], w, irow);
+        let row = j * ns..(j + 1) * ns;
+        let (tr, xr, yr) = (&t[row.clone()], &gx[row.clone()], &gy[row]);
+        for k in 0..ns {
+            let m = mask[k];
+            let (x, y, tm) = (m * xr[k], m * yr[k], m * tr[k]);
+            let e = m * (irow[k] - gain * tr[k] - bias);
+            let v = [
+                x * x,
+                x * y,
+                y * y,
+                x * e,
+                y * e,
+                x * tr[k],
+                y * tr[k],
+                tm * tr[k],
+                x,
+                y,
+                tm,
+                m,
+                tm * e,
+                e,
+            ];
+            for (a, v) in s.iter_mut().zip(v) {
+                a[k] += v;
+            }
+        }
+    }
+    std::array::from_fn(|i| f64::from(lane_sum(s[i])))
+}
+
 /// Sum of a padded row, in a fixed order.
 #[inline(always)]
 fn lane_sum(s: &[f32]) -> f32 {
@@ -557,6 +620,70 @@ fn inside_range(x0: i64, n: usize, size: u32) -> (usize, usize) {
     let lo = (-x0).clamp(0, n as i64);
     let hi = (i64::from(size) - 1 - x0).clamp(lo, n as i64);
     (lo as usize, hi as usize)
+}
+
+/// The normal equations of a translation step over a rectangle of window pixels (those inside
+/// both images, when the window reaches past the next image's border).
+struct Clip {
+    /// Columns `c0..c1`, rows `r0..r1` of the window: `[c0, c1, r0, r1]`.
+    rect: [usize; 4],
+    /// The inverse Hessian `[h00, h01, h11]`.
+    h2: [f64; 3],
+    /// `Σ ∇T · T` over the rectangle.
+    tx: f64,
+    ty: f64,
+}
+
+impl Clip {
+    /// Masks the gradients to `rect` (into `masked`) and sums the normal equations over it,
+    /// in the order of the unclipped sums; `None` when the rectangle is ill-conditioned
+    /// (its smaller eigenvalue over the whole window `area` below the threshold).
+    #[inline(always)]
+    fn new(
+        rect: [usize; 4],
+        [t, gx, gy]: [&[f32]; 3],
+        ns: usize,
+        [gxm, gym]: [&mut [f32]; 2],
+        work: &mut [f32],
+        area: f64,
+        opts: &KltOptions,
+    ) -> Option<Self> {
+        let [c0, c1, r0, r1] = rect;
+        let (s, _) = work.split_at_mut(5 * ns);
+        s.fill(0.0);
+        let (sxx, s) = s.split_at_mut(ns);
+        let (sxy, s) = s.split_at_mut(ns);
+        let (syy, s) = s.split_at_mut(ns);
+        let (stx, sty) = s.split_at_mut(ns);
+        for j in r0..r1 {
+            let row = j * ns..(j + 1) * ns;
+            let (xm, ym) = (&mut gxm[row.clone()], &mut gym[row.clone()]);
+            xm.fill(0.0);
+            ym.fill(0.0);
+            xm[c0..c1].copy_from_slice(&gx[j * ns + c0..j * ns + c1]);
+            ym[c0..c1].copy_from_slice(&gy[j * ns + c0..j * ns + c1]);
+            let tr = &t[row];
+            for k in 0..ns {
+                sxx[k] += xm[k] * xm[k];
+                sxy[k] += xm[k] * ym[k];
+                syy[k] += ym[k] * ym[k];
+                stx[k] += xm[k] * tr[k];
+                sty[k] += ym[k] * tr[k];
+            }
+        }
+        let [a, b, c, tx, ty] = [&*sxx, sxy, syy, stx, sty].map(|v| f64::from(lane_sum(v)));
+        let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+        if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
+            return None;
+        }
+        let det = a * c - b * b;
+        Some(Self {
+            rect,
+            h2: [c / det, -b / det, a / det],
+            tx,
+            ty,
+        })
+    }
 }
 
 /// Per-level outcome of the iterations.
@@ -657,6 +784,9 @@ impl Tracker<'_> {
             gx,
             gy,
             mask,
+            cmask,
+            gxm,
+            gym,
             irow,
             patch,
             border,
@@ -702,7 +832,7 @@ impl Tracker<'_> {
             // loop has no bounds checks and vectorises).
             let cut = |j: usize| {
                 let p = &patch[j * ps..(j + 1) * ps];
-                (&p[..ns], &p[1..=ns], &p[2..ns + 2])
+                (&p[..ns], &p[1..ns + 1], &p[2..ns + 2])
             };
             let ((p00, _, p02), (p10, p11, p12), (p20, p21, p22)) =
                 (cut(j), cut(j + 1), cut(j + 2));
@@ -783,6 +913,7 @@ impl Tracker<'_> {
         // Rows of the next image the window's rows `j0..j1` read: `j1 − j0 + 1`, `ns + 1`
         // samples each.
         let (rows, cols) = (j1 - j0 + 1, ns + 1);
+        let mut clip: Option<Clip> = None;
         let mut it = 0;
         while it < opts.max_iterations {
             let (qx, qy) = (pl[0] + d[0], pl[1] + d[1]);
@@ -793,7 +924,85 @@ impl Tracker<'_> {
             let g = WindowGrid::new(qx, qy, r);
             it += 1;
             let (src, st) = support(level, g.x0, g.y0 + j0 as i64, cols, rows, border);
-            let step = if let Some(hi) = &h4 {
+            // Pixels whose sample in the next image lies outside it do not count either: where
+            // the window reaches past the next image's border, the normal equations are built
+            // over the pixels inside both images.
+            let (kk0, kk1) = inside_range(g.x0, n, level.width());
+            let (jj0, jj1) = inside_range(g.y0, n, level.height());
+            let clipped = kk0 > k0 || kk1 < k1 || jj0 > j0 || jj1 < j1;
+            let step = if h4.is_none() {
+                // The window pixels that count, their gradients and normal equations: the
+                // level's, or (where the window reaches past the next image's border) those
+                // of the rectangle inside both images, masked.
+                let (rows_in, gxs, gys, h, [sx0, sy0]) = if clipped {
+                    let rect = [k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1)];
+                    let [c0, c1, r0, r1] = rect;
+                    if c0 >= c1 || r0 >= r1 {
+                        return LevelOutcome::Left(d, it);
+                    }
+                    if clip.as_ref().is_none_or(|c| c.rect != rect) {
+                        // Kept while the rectangle stays the same.
+                        match Clip::new(rect, [t, gx, gy], ns, [gxm, gym], work, area, opts) {
+                            Some(c) => clip = Some(c),
+                            None => return LevelOutcome::Left(d, it),
+                        }
+                    }
+                    let c = clip.as_ref().expect("set above");
+                    (r0..r1, &*gxm, &*gym, c.h2, [c.tx, c.ty])
+                } else {
+                    (j0..j1, gx, gy, h2, [tx, ty])
+                };
+                let (src, f) = (&src[(rows_in.start - j0) * st..], g.frac);
+                let (bx, by) = match ns / LANES {
+                    1 => window_sums::<1>(src, st, f, rows_in, gxs, gys),
+                    2 => window_sums::<2>(src, st, f, rows_in, gxs, gys),
+                    3 => window_sums::<3>(src, st, f, rows_in, gxs, gys),
+                    4 => window_sums::<4>(src, st, f, rows_in, gxs, gys),
+                    _ => window_sums_any(src, st, f, rows_in, gxs, gys, ns, work),
+                };
+                let (bx, by) = (f64::from(bx) - sx0, f64::from(by) - sy0);
+                [h[0] * bx + h[1] * by, h[1] * bx + h[2] * by]
+            } else if clipped {
+                let (c0, c1, r0, r1) = (k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1));
+                if c0 >= c1 || r0 >= r1 {
+                    return LevelOutcome::Left(d, it);
+                }
+                let s = clipped_sums(
+                    src,
+                    st,
+                    g.w,
+                    r0..r1,
+                    j0,
+                    c0..c1,
+                    [t, gx, gy],
+                    [gain, bias],
+                    cmask,
+                    irow,
+                    work,
+                );
+                let [a, b, c, bx, by, sxt, syt, stt, sx, sy, st1, cnt, bt, b1] = s;
+                let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+                if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
+                    // Too little of the window is left inside the next image.
+                    return LevelOutcome::Left(d, it);
+                }
+                let h = Matrix4::new(
+                    a, b, sxt, sx, b, c, syt, sy, sxt, syt, stt, st1, sx, sy, st1, cnt,
+                );
+                let Some(hi) = h.try_inverse().filter(|m| m.iter().all(|v| v.is_finite())) else {
+                    return LevelOutcome::Left(d, it);
+                };
+                let v = hi * Vector4::new(bx, by, bt, b1);
+                gain += v[2] as f32;
+                bias += v[3] as f32;
+                if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
+                    gain = 1.0;
+                    bias = 0.0;
+                }
+                let g = f64::from(gain);
+                [v[0] / g, v[1] / g]
+            } else {
+                let hi = h4.as_ref().expect("gain and bias");
                 let mut acc = [[0.0f32; LANES]; 4];
                 for j in j0..j1 {
                     let o = (j - j0) * st;
@@ -814,17 +1023,6 @@ impl Tracker<'_> {
                 }
                 let g = f64::from(gain);
                 [v[0] / g, v[1] / g]
-            } else {
-                let f = g.frac;
-                let (bx, by) = match ns / LANES {
-                    1 => window_sums::<1>(src, st, f, j0..j1, gx, gy),
-                    2 => window_sums::<2>(src, st, f, j0..j1, gx, gy),
-                    3 => window_sums::<3>(src, st, f, j0..j1, gx, gy),
-                    4 => window_sums::<4>(src, st, f, j0..j1, gx, gy),
-                    _ => window_sums_any(src, st, f, j0..j1, gx, gy, ns, work),
-                };
-                let (bx, by) = (f64::from(bx) - tx, f64::from(by) - ty);
-                [h2[0] * bx + h2[1] * by, h2[1] * bx + h2[2] * by]
             };
             if !(step[0].is_finite() && step[1].is_finite()) {
                 break;
@@ -892,6 +1090,9 @@ struct Scratch {
     gx: Vec<f32>,
     gy: Vec<f32>,
     mask: Vec<f32>,
+    cmask: Vec<f32>,
+    gxm: Vec<f32>,
+    gym: Vec<f32>,
     irow: Vec<f32>,
     patch: Vec<f32>,
     border: Vec<f32>,
@@ -909,10 +1110,13 @@ impl Scratch {
             gx: vec![0.0; n * ns],
             gy: vec![0.0; n * ns],
             mask: vec![0.0; ns],
+            cmask: vec![0.0; ns],
+            gxm: vec![0.0; n * ns],
+            gym: vec![0.0; n * ns],
             irow: vec![0.0; ns],
             patch: vec![0.0; (n + 2) * (ns + 2).div_ceil(LANES) * LANES],
             border: vec![0.0; (n + 3) * ((ns + 2).div_ceil(LANES) * LANES + 1)],
-            work: vec![0.0; 4 * ns],
+            work: vec![0.0; 14 * ns],
             residual: 0.0,
         }
     }
