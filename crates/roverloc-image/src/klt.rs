@@ -20,30 +20,51 @@
 //! Template gradients are Scharr derivatives ([`crate::gradient`]'s taps) of the template:
 //! the window grown by one pixel is interpolated once and the 3 × 3 filters run on that
 //! patch, which equals interpolating whole-image gradients (both are linear) without
-//! computing or reading them.
+//! computing or reading them. `b = Σ ∇T · I − Σ ∇T · T`: the template part is summed once per
+//! level, so an iteration only interpolates the next image and forms two dot products.
+//! Borders: only window pixels inside both images count, as in OpenCV, whose derivative
+//! images are zero outside. A pixel whose bilinear support leaves the previous image gets
+//! zero gradient (the template's rows and columns inside it are a rectangle); where the
+//! window in the next image reaches past its border, the normal equations (Hessian and
+//! `Σ ∇T · T`) are rebuilt over the rectangle of pixels inside both images, with the
+//! gradients masked to it, and kept while that rectangle stays the same. The samples from
+//! beyond a border (replicated edge pixels, or the moved scene's unseen part) would otherwise
+//! pull the estimate by tenths of a pixel. A rectangle that is empty or ill-conditioned
+//! (smaller eigenvalue below the threshold, over the whole window area) means the window has
+//! left the image.
+//! Precision: no fixed point — f32 samples, weights and sums, f64 flow and 2 × 2 solves.
+//! Iterations interpolate separably (each source row once, `h = r₀ + aₓ (r₁ − r₀)`, then
+//! `I = h₀ + a_y (h₁ − h₀)`); every sum is a per-column sum over the rows and then a sum of 8
+//! lanes, in a fixed order, and agrees with an f64 bilinear reference to about 1e-6 of its
+//! magnitude (tests). The loops are compiled for AVX2 at run time where the CPU has it
+//! (`pulp`'s safe dispatch); nothing is reordered or fused, so the results are the same to the
+//! bit on every machine and thread count (tested against the baseline build of the same code).
 //! Costs, per point and level: one `(n + 2)²` interpolation and the filters for the template
-//! and its 2 × 2 Hessian, then per iteration one `n × n` bilinear interpolation of the next
-//! image fused with the two sums of `b` (f32, rows padded with zeros to a multiple of 8 and
-//! summed per column, so the loops vectorise and no sum depends on the machine or the thread
-//! count). Nothing is allocated per point, no gradient image is built, and points are
-//! visited in raster order of window-sized cells so that neighbouring windows share the
-//! cache. On KITTI 06 (1000 corners, window 21, 4 levels) points take about 30 iterations
-//! over the levels; about one in ten runs into `max_iterations` at level 0 (slow drift
-//! along a weak direction, or no match) — OpenCV shows the same (about 8 % still move after
-//! 30 iterations). One thread, pyramids of both images included, the forward pass costs
-//! about as much as OpenCV's `calcOpticalFlowPyrLK` (`bench/peers/klt.py`); the
-//! forward–backward check doubles the tracking part.
+//! and its 2 × 2 Hessian, then per iteration one `n × n` interpolation of the next image and
+//! the two sums, in registers for windows up to 31 wide (rows padded with zeros to a multiple
+//! of 8). Nothing is allocated per point, no gradient image is built, and points are visited
+//! in raster order of window-sized cells so that neighbouring windows share the cache. On
+//! KITTI 06 (1000 corners, window 21, 4 levels) points take about 30 iterations over the
+//! levels; about one in ten runs into `max_iterations` at level 0 (slow drift along a weak
+//! direction, or no match) — OpenCV shows the same (about 8 % still move after 30
+//! iterations). One thread, pyramids of both images included, the forward pass takes about
+//! two thirds of OpenCV's `calcOpticalFlowPyrLK` time (`bench/peers/klt.py`, which also
+//! compares the accuracy); the forward–backward check doubles the tracking part.
 //! Checks: a point whose window is ill-conditioned at level 0 (smaller eigenvalue of the mean
-//! `∇T ∇Tᵀ` below `min_eigenvalue`) is [`LostReason::IllConditioned`] (at coarser levels that
-//! level is skipped, as in OpenCV); one that ends outside the image (or whose window centre
-//! left the image extended by half a window during the iterations) is
-//! [`LostReason::OutOfImage`]; with `max_fb_error` set, every tracked point is tracked back
-//! from its new position and rejected ([`LostReason::ForwardBackward`]) when the round trip
-//! misses by more than that (Kalal, Mikolajczyk & Matas 2010, "Forward–backward error").
+//! `∇T ∇Tᵀ` over the window, pixels outside the image counting as zero, below
+//! `min_eigenvalue`) is [`LostReason::IllConditioned`] (at coarser levels that level is
+//! skipped, as in OpenCV); one that ends outside the image, whose window centre left the
+//! image extended by half a window during the iterations, or whose window kept too little
+//! inside the next image is [`LostReason::OutOfImage`]; with `max_fb_error` set, every
+//! tracked point is tracked back from its new position and rejected
+//! ([`LostReason::ForwardBackward`]) when the round trip misses by more than that (Kalal,
+//! Mikolajczyk & Matas 2010, "Forward–backward error"). At a coarse level, a point that
+//! leaves the image or wanders off by more than half a window keeps that level's starting
+//! flow.
 //! Conventions: points in level-0 pixel-centre coordinates; level `l` uses `p / 2ˡ` (module
-//! [`crate::pyramid`]). The residual is the mean absolute intensity error over the window at
-//! level 0 (full-scale units, so × 255 compares with OpenCV's `err` on 8-bit images). Windows
-//! that reach past the border sample replicated edge pixels.
+//! [`crate::pyramid`]). The residual is the mean absolute intensity error over the template's
+//! pixels inside the previous image at level 0 (full-scale units, so × 255 compares with
+//! OpenCV's `err` on 8-bit images).
 //! Failure modes: options out of range or pyramids whose levels differ in size are
 //! [`ImageError`]s; every bad point (non-finite, outside, on a flat, black or saturated patch)
 //! is a [`TrackStatus::Lost`] result, never a panic or a NaN position; a non-finite pixel of
@@ -105,7 +126,8 @@ impl Default for KltOptions {
 pub enum LostReason {
     /// The input point is not finite.
     NonFinite,
-    /// The point (or its window centre during the iterations) left the image.
+    /// The point (or its window centre during the iterations) left the image, or too little
+    /// of its window stayed inside the next image.
     OutOfImage,
     /// The template has too little texture in one direction at level 0.
     IllConditioned,
@@ -806,7 +828,8 @@ impl Tracker<'_> {
         mask[k0..k1].fill(1.0);
         let np = ((k1 - k0) * (j1 - j0)) as f64;
         // Template and its Scharr gradients, rows padded with zeros to `ns`: the window grown
-        // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2`), and the
+        // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2` rounded
+        // up to a multiple of `LANES`), and the
         // 3 × 3 derivative filters run on that patch, which equals interpolating the
         // gradient images (the two are linear and commute) at a third of the memory traffic.
         let ps = (ns + 2).div_ceil(LANES) * LANES;
@@ -930,99 +953,103 @@ impl Tracker<'_> {
             let (kk0, kk1) = inside_range(g.x0, n, level.width());
             let (jj0, jj1) = inside_range(g.y0, n, level.height());
             let clipped = kk0 > k0 || kk1 < k1 || jj0 > j0 || jj1 < j1;
-            let step = if h4.is_none() {
-                // The window pixels that count, their gradients and normal equations: the
-                // level's, or (where the window reaches past the next image's border) those
-                // of the rectangle inside both images, masked.
-                let (rows_in, gxs, gys, h, [sx0, sy0]) = if clipped {
-                    let rect = [k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1)];
-                    let [c0, c1, r0, r1] = rect;
+            let step = match &h4 {
+                None => {
+                    // The window pixels that count, their gradients and normal equations: the
+                    // level's, or (where the window reaches past the next image's border) those
+                    // of the rectangle inside both images, masked.
+                    let (rows_in, gxs, gys, h, [sx0, sy0]) = if clipped {
+                        let rect = [k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1)];
+                        let [c0, c1, r0, r1] = rect;
+                        if c0 >= c1 || r0 >= r1 {
+                            return LevelOutcome::Left(d, it);
+                        }
+                        if clip.as_ref().is_none_or(|c| c.rect != rect) {
+                            // Kept while the rectangle stays the same.
+                            match Clip::new(rect, [t, gx, gy], ns, [gxm, gym], work, area, opts) {
+                                Some(c) => clip = Some(c),
+                                None => return LevelOutcome::Left(d, it),
+                            }
+                        }
+                        let c = clip.as_ref().expect("set above");
+                        (r0..r1, &*gxm, &*gym, c.h2, [c.tx, c.ty])
+                    } else {
+                        (j0..j1, gx, gy, h2, [tx, ty])
+                    };
+                    let (src, f) = (&src[(rows_in.start - j0) * st..], g.frac);
+                    let (bx, by) = match ns / LANES {
+                        1 => window_sums::<1>(src, st, f, rows_in, gxs, gys),
+                        2 => window_sums::<2>(src, st, f, rows_in, gxs, gys),
+                        3 => window_sums::<3>(src, st, f, rows_in, gxs, gys),
+                        4 => window_sums::<4>(src, st, f, rows_in, gxs, gys),
+                        _ => window_sums_any(src, st, f, rows_in, gxs, gys, ns, work),
+                    };
+                    let (bx, by) = (f64::from(bx) - sx0, f64::from(by) - sy0);
+                    [h[0] * bx + h[1] * by, h[1] * bx + h[2] * by]
+                }
+                Some(_) if clipped => {
+                    let (c0, c1, r0, r1) = (k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1));
                     if c0 >= c1 || r0 >= r1 {
                         return LevelOutcome::Left(d, it);
                     }
-                    if clip.as_ref().is_none_or(|c| c.rect != rect) {
-                        // Kept while the rectangle stays the same.
-                        match Clip::new(rect, [t, gx, gy], ns, [gxm, gym], work, area, opts) {
-                            Some(c) => clip = Some(c),
-                            None => return LevelOutcome::Left(d, it),
-                        }
+                    let s = clipped_sums(
+                        src,
+                        st,
+                        g.w,
+                        r0..r1,
+                        j0,
+                        c0..c1,
+                        [t, gx, gy],
+                        [gain, bias],
+                        cmask,
+                        irow,
+                        work,
+                    );
+                    let [a, b, c, bx, by, sxt, syt, stt, sx, sy, st1, cnt, bt, b1] = s;
+                    let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+                    if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
+                        // Too little of the window is left inside the next image.
+                        return LevelOutcome::Left(d, it);
                     }
-                    let c = clip.as_ref().expect("set above");
-                    (r0..r1, &*gxm, &*gym, c.h2, [c.tx, c.ty])
-                } else {
-                    (j0..j1, gx, gy, h2, [tx, ty])
-                };
-                let (src, f) = (&src[(rows_in.start - j0) * st..], g.frac);
-                let (bx, by) = match ns / LANES {
-                    1 => window_sums::<1>(src, st, f, rows_in, gxs, gys),
-                    2 => window_sums::<2>(src, st, f, rows_in, gxs, gys),
-                    3 => window_sums::<3>(src, st, f, rows_in, gxs, gys),
-                    4 => window_sums::<4>(src, st, f, rows_in, gxs, gys),
-                    _ => window_sums_any(src, st, f, rows_in, gxs, gys, ns, work),
-                };
-                let (bx, by) = (f64::from(bx) - sx0, f64::from(by) - sy0);
-                [h[0] * bx + h[1] * by, h[1] * bx + h[2] * by]
-            } else if clipped {
-                let (c0, c1, r0, r1) = (k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1));
-                if c0 >= c1 || r0 >= r1 {
-                    return LevelOutcome::Left(d, it);
+                    let h = Matrix4::new(
+                        a, b, sxt, sx, b, c, syt, sy, sxt, syt, stt, st1, sx, sy, st1, cnt,
+                    );
+                    let Some(hi) = h.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()))
+                    else {
+                        return LevelOutcome::Left(d, it);
+                    };
+                    let v = hi * Vector4::new(bx, by, bt, b1);
+                    gain += v[2] as f32;
+                    bias += v[3] as f32;
+                    if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
+                        gain = 1.0;
+                        bias = 0.0;
+                    }
+                    let g = f64::from(gain);
+                    [v[0] / g, v[1] / g]
                 }
-                let s = clipped_sums(
-                    src,
-                    st,
-                    g.w,
-                    r0..r1,
-                    j0,
-                    c0..c1,
-                    [t, gx, gy],
-                    [gain, bias],
-                    cmask,
-                    irow,
-                    work,
-                );
-                let [a, b, c, bx, by, sxt, syt, stt, sx, sy, st1, cnt, bt, b1] = s;
-                let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
-                if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
-                    // Too little of the window is left inside the next image.
-                    return LevelOutcome::Left(d, it);
+                Some(hi) => {
+                    let mut acc = [[0.0f32; LANES]; 4];
+                    for j in j0..j1 {
+                        let o = (j - j0) * st;
+                        interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
+                        let row = j * ns..(j + 1) * ns;
+                        let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
+                        let s = row_sums([x, y, tv, mask], irow, tv, gain, bias);
+                        add_lanes(&mut acc, &s);
+                    }
+                    let [bx, by, bt, b1] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
+                    let v = hi * Vector4::new(bx, by, bt, b1);
+                    gain += v[2] as f32;
+                    bias += v[3] as f32;
+                    if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
+                        // Photometric model broke down; keep the translation estimate.
+                        gain = 1.0;
+                        bias = 0.0;
+                    }
+                    let g = f64::from(gain);
+                    [v[0] / g, v[1] / g]
                 }
-                let h = Matrix4::new(
-                    a, b, sxt, sx, b, c, syt, sy, sxt, syt, stt, st1, sx, sy, st1, cnt,
-                );
-                let Some(hi) = h.try_inverse().filter(|m| m.iter().all(|v| v.is_finite())) else {
-                    return LevelOutcome::Left(d, it);
-                };
-                let v = hi * Vector4::new(bx, by, bt, b1);
-                gain += v[2] as f32;
-                bias += v[3] as f32;
-                if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
-                    gain = 1.0;
-                    bias = 0.0;
-                }
-                let g = f64::from(gain);
-                [v[0] / g, v[1] / g]
-            } else {
-                let hi = h4.as_ref().expect("gain and bias");
-                let mut acc = [[0.0f32; LANES]; 4];
-                for j in j0..j1 {
-                    let o = (j - j0) * st;
-                    interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
-                    let row = j * ns..(j + 1) * ns;
-                    let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
-                    let s = row_sums([x, y, tv, mask], irow, tv, gain, bias);
-                    add_lanes(&mut acc, &s);
-                }
-                let [bx, by, bt, b1] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
-                let v = hi * Vector4::new(bx, by, bt, b1);
-                gain += v[2] as f32;
-                bias += v[3] as f32;
-                if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
-                    // Photometric model broke down; keep the translation estimate.
-                    gain = 1.0;
-                    bias = 0.0;
-                }
-                let g = f64::from(gain);
-                [v[0] / g, v[1] / g]
             };
             if !(step[0].is_finite() && step[1].is_finite()) {
                 break;
@@ -1081,8 +1108,9 @@ fn finite_or(q: [f64; 2], p: [f64; 2]) -> [f64; 2] {
 }
 
 /// Per-thread buffers, reused from point to point: the template and its gradients (rows
-/// padded with zeros to `ns`, a multiple of [`LANES`]), the mask of the counted columns, the
-/// interpolated patch, and the border copies of [`support`].
+/// padded with zeros to `ns`, a multiple of [`LANES`]), the masks of the counted columns
+/// (template, and clipped by the next image), the gradients masked to a [`Clip`], the
+/// interpolated patch, the border copies of [`support`] and the per-column sums.
 struct Scratch {
     n: usize,
     ns: usize,
@@ -1380,6 +1408,140 @@ mod tests {
             ),
             "{:?}",
             res[1]
+        );
+    }
+
+    /// Random rows for the window kernels: `rows + 1` source rows of `ns + 1` samples
+    /// (stride `ns + 5`) and `rows × ns` gradients.
+    fn kernel_data(ns: usize, rows: usize, seed: u64) -> (Vec<f32>, usize, Vec<f32>, Vec<f32>) {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let st = ns + 5;
+        let src: Vec<f32> = (0..(rows + 1) * st).map(|_| rng.random::<f32>()).collect();
+        let mut g = || -> Vec<f32> { (0..rows * ns).map(|_| rng.random::<f32>() - 0.5).collect() };
+        let (gx, gy) = (g(), g());
+        (src, st, gx, gy)
+    }
+
+    #[test]
+    fn window_kernels_match_the_bilinear_reference_and_each_other() {
+        // The register kernels for each width and the general one give bit-identical sums;
+        // both agree with bilinear interpolation in f64 to f32 rounding.
+        for (c, seed) in [(1usize, 1u64), (2, 2), (3, 3), (4, 4)] {
+            let ns = c * LANES;
+            let rows = 9;
+            let (src, st, gx, gy) = kernel_data(ns, rows, seed);
+            for frac in [[0.0f32, 0.0], [0.37, 0.81], [0.999, 0.001], [0.5, 0.5]] {
+                let r = 2..rows;
+                let fast = match c {
+                    1 => window_sums::<1>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    2 => window_sums::<2>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    3 => window_sums::<3>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    _ => window_sums::<4>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                };
+                let mut work = vec![0.0; 4 * ns];
+                let any =
+                    window_sums_any(&src[2 * st..], st, frac, r.clone(), &gx, &gy, ns, &mut work);
+                assert_eq!(fast, any, "width {ns}");
+                let [ax, ay] = frac.map(f64::from);
+                let (mut rx, mut ry, mut scale) = (0.0f64, 0.0f64, 0.0f64);
+                for j in r {
+                    for k in 0..ns {
+                        let v = |jj: usize, kk: usize| f64::from(src[jj * st + kk]);
+                        let i = (1.0 - ay) * ((1.0 - ax) * v(j, k) + ax * v(j, k + 1))
+                            + ay * ((1.0 - ax) * v(j + 1, k) + ax * v(j + 1, k + 1));
+                        let (x, y) = (f64::from(gx[j * ns + k]), f64::from(gy[j * ns + k]));
+                        rx += x * i;
+                        ry += y * i;
+                        scale += (x.abs() + y.abs()) * i;
+                    }
+                }
+                let tol = 1e-6 * scale;
+                assert!(
+                    (f64::from(fast.0) - rx).abs() < tol,
+                    "{ns} {frac:?}: {} vs {rx}",
+                    fast.0
+                );
+                assert!(
+                    (f64::from(fast.1) - ry).abs() < tol,
+                    "{ns} {frac:?}: {} vs {ry}",
+                    fast.1
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn dispatched_and_baseline_code_agree_bit_for_bit() {
+        // `track` runs the points with the best instruction set of this CPU (AVX2 where
+        // present); the same kernel run directly is compiled for the baseline. No sum is
+        // reordered and nothing is fused, so the results are the same to the bit.
+        let (w, h) = (160, 120);
+        let (i0, i1) = noise_pair(w, h, [[1.01, -0.02], [0.02, 1.01]], [2.2, -1.6]);
+        let (p0, p1) = (Pyramid::new(&i0, 4, 8), Pyramid::new(&i1, 4, 8));
+        let mut pts = grid_points(w, h, 3.0, 13.0);
+        pts.extend([[1.2, 60.0], [158.4, 3.3], [80.0, 118.7]]);
+        for gain_bias in [false, true] {
+            let opts = KltOptions {
+                gain_bias,
+                max_fb_error: None,
+                ..KltOptions::default()
+            };
+            let res = track(&p0, &p1, &pts, &opts).unwrap();
+            let fwd = Tracker {
+                from: &p0,
+                to: &p1,
+                levels: 4,
+                opts: &opts,
+            };
+            let mut buf = Scratch::new(opts.window as usize);
+            for (p, r) in pts.iter().zip(&res) {
+                let direct = PointJob {
+                    fwd: &fwd,
+                    bwd: None,
+                    p: *p,
+                    buf: &mut buf,
+                }
+                .run();
+                assert_eq!(&direct, r, "{p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn windows_leaving_the_next_image_count_only_the_pixels_inside() {
+        // Points near the right and bottom borders move outwards: part of their windows falls
+        // outside the next image, where the replicated border is not the moved texture. Only
+        // the pixels inside both images count, so the estimate stays as good as inside (to
+        // the stopping rule's 0.01 px steps; the replicated samples used to cost tenths).
+        let shift = [3.4, 2.3];
+        let (w, h) = (160, 120);
+        let p0 = Pyramid::new(&render(w, h, [0.0, 0.0]), 4, 8);
+        let p1 = Pyramid::new(&render(w, h, shift), 4, 8);
+        let mut pts = Vec::new();
+        for k in 0..8 {
+            let u = 12.3 + 17.1 * f64::from(k);
+            pts.extend([[u, 113.6], [154.7, u * 0.75 + 3.0], [150.2, u * 0.7 + 5.0]]);
+        }
+        pts.push([154.9, 114.8]);
+        for gain_bias in [false, true] {
+            let opts = KltOptions {
+                gain_bias,
+                ..KltOptions::default()
+            };
+            let res = track(&p0, &p1, &pts, &opts).unwrap();
+            for (p, r) in pts.iter().zip(&res) {
+                assert!(r.is_tracked(), "gain {gain_bias} {p:?}: {r:?}");
+                let epe = (r.point[0] - p[0] - shift[0]).hypot(r.point[1] - p[1] - shift[1]);
+                assert!(epe < 0.04, "gain {gain_bias} {p:?}: epe {epe}");
+            }
+        }
+        // A window that would keep too few pixels inside the next image is lost, not guessed.
+        let far = Pyramid::new(&render(w, h, [30.0, 0.0]), 4, 8);
+        let r = track(&p0, &far, &[[155.0, 60.0]], &KltOptions::default()).unwrap();
+        assert_eq!(
+            r[0].status,
+            TrackStatus::Lost(LostReason::OutOfImage),
+            "{r:?}"
         );
     }
 }
