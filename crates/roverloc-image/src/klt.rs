@@ -44,10 +44,9 @@
 //! the two sums, in registers for windows up to 31 wide (rows padded with zeros to a multiple
 //! of 8). Nothing is allocated per point, no gradient image is built, and points are visited
 //! in raster order of window-sized cells so that neighbouring windows share the cache. On
-//! KITTI 06 (1000 corners, window 21, 4 levels) points take about 30 iterations over the
-//! levels; about one in ten runs into `max_iterations` at level 0 (slow drift along a weak
-//! direction, or no match) — OpenCV shows the same (about 8 % still move after 30
-//! iterations). One thread, pyramids of both images included, the forward pass takes about
+//! KITTI 06 (1000 corners, window 21, 4 levels) points take 24–40 iterations over the
+//! levels (mean per pair); some run into `max_iterations` at level 0 (slow drift along a
+//! weak direction, or no match), as in OpenCV. One thread, pyramids of both images included, the forward pass takes about
 //! two thirds of OpenCV's `calcOpticalFlowPyrLK` time (`bench/peers/klt.py`, which also
 //! compares the accuracy); the forward–backward check doubles the tracking part.
 //! Checks: a point whose window is ill-conditioned at level 0 (smaller eigenvalue of the mean
