@@ -856,9 +856,9 @@ impl Tracker<'_> {
                 let p = &patch[j * ps..(j + 1) * ps];
                 (&p[..ns], &p[1..ns + 1], &p[2..ns + 2])
             };
-            let ((p00, _, p02), (p10, p11, p12), (p20, p21, p22)) =
+            let ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22)) =
                 (cut(j), cut(j + 1), cut(j + 2));
-            let (p01, tr, xr, yr) = (&cut(j).1[..ns], &mut tr[..ns], &mut xr[..ns], &mut yr[..ns]);
+            let (tr, xr, yr) = (&mut tr[..ns], &mut xr[..ns], &mut yr[..ns]);
             for k in 0..ns {
                 tr[k] = p11[k];
                 xr[k] = 0.5
