@@ -8,8 +8,10 @@
 //!   --gain      estimate a gain and bias per window
 //!   --levels N  coarsest pyramid level (default 3)
 //!   --window N  window side (default 21)
+//!   --epsilon E stop when the step is below E pixels (default 0.01)
+//!   --iterations K  at most K iterations per level (default 30)
 //!   --repeat K  time K runs per pair and report the median (default 1)
-//!   --serial    track the points on one thread
+//!   --serial    one thread for everything (pyramids included): a one-thread rayon pool
 //! ```
 //! Points files hold `x,y` per line (a non-numeric first line is a header). Output files get
 //! `x,y,tracked,reason,residual,fb_error` per input point, in order; `residual` is × 255
@@ -26,7 +28,7 @@ use roverloc_image::io::read_gray;
 use roverloc_image::klt::{KltOptions, LostReason, TrackStatus, track};
 use roverloc_image::pyramid::Pyramid;
 
-fn read_points(path: &str) -> Result<Vec<[f64; 2]>, Box<dyn Error>> {
+fn read_points(path: &str) -> Result<Vec<[f64; 2]>, Box<dyn Error + Send + Sync>> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     let mut pts = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -52,7 +54,7 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn main() -> Result<(), Box<dyn Error>> {
+fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
     let mut opts = KltOptions {
         max_fb_error: None,
         ..KltOptions::default()
@@ -67,6 +69,8 @@ fn main() -> Result<(), Box<dyn Error>> {
             "--gain" => opts.gain_bias = true,
             "--levels" => opts.max_level = value("--levels")?.parse()?,
             "--window" => opts.window = value("--window")?.parse()?,
+            "--epsilon" => opts.epsilon = value("--epsilon")?.parse()?,
+            "--iterations" => opts.max_iterations = value("--iterations")?.parse()?,
             "--repeat" => repeat = value("--repeat")?.parse::<usize>()?.max(1),
             "--serial" => opts.parallel = false,
             _ if a.starts_with("--") => {
@@ -78,11 +82,22 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let Some(list) = list else {
         eprintln!(
-            "usage: klt_pairs [--fb PX] [--gain] [--levels N] [--window N] [--repeat K] [--serial] LIST"
+            "usage: klt_pairs [--fb PX] [--gain] [--levels N] [--window N] [--epsilon E] \
+             [--iterations K] [--repeat K] [--serial] LIST"
         );
         std::process::exit(2);
     };
-    let text = std::fs::read_to_string(&list).map_err(|e| format!("{list}: {e}"))?;
+    if !opts.parallel {
+        // Pyramids and tracking alike on this one thread (OpenCV's `setNumThreads(1)`).
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        return pool.install(|| run(&list, &opts, repeat));
+    }
+    run(&list, &opts, repeat)
+}
+
+fn run(list: &str, opts: &KltOptions, repeat: usize) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let opts = opts.clone();
+    let text = std::fs::read_to_string(list).map_err(|e| format!("{list}: {e}"))?;
     let (mut all_total, mut all_track) = (Vec::new(), Vec::new());
     for (i, line) in text
         .lines()

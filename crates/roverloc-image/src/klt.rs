@@ -20,30 +20,50 @@
 //! Template gradients are Scharr derivatives ([`crate::gradient`]'s taps) of the template:
 //! the window grown by one pixel is interpolated once and the 3 × 3 filters run on that
 //! patch, which equals interpolating whole-image gradients (both are linear) without
-//! computing or reading them.
+//! computing or reading them. `b = Σ ∇T · I − Σ ∇T · T`: the template part is summed once per
+//! level, so an iteration only interpolates the next image and forms two dot products.
+//! Borders: only window pixels inside both images count, as in OpenCV, whose derivative
+//! images are zero outside. A pixel whose bilinear support leaves the previous image gets
+//! zero gradient (the template's rows and columns inside it are a rectangle); where the
+//! window in the next image reaches past its border, the normal equations (Hessian and
+//! `Σ ∇T · T`) are rebuilt over the rectangle of pixels inside both images, with the
+//! gradients masked to it, and kept while that rectangle stays the same. The samples from
+//! beyond a border (replicated edge pixels, or the moved scene's unseen part) would otherwise
+//! pull the estimate by tenths of a pixel. A rectangle that is empty or ill-conditioned
+//! (smaller eigenvalue below the threshold, over the whole window area) means the window has
+//! left the image.
+//! Precision: no fixed point — f32 samples, weights and sums, f64 flow and 2 × 2 solves.
+//! Iterations interpolate separably (each source row once, `h = r₀ + aₓ (r₁ − r₀)`, then
+//! `I = h₀ + a_y (h₁ − h₀)`); every sum is a per-column sum over the rows and then a sum of 8
+//! lanes, in a fixed order, and agrees with an f64 bilinear reference to about 1e-6 of its
+//! magnitude (tests). The loops are compiled for AVX2 at run time where the CPU has it
+//! (`pulp`'s safe dispatch); nothing is reordered or fused, so the results are the same to the
+//! bit on every machine and thread count (tested against the baseline build of the same code).
 //! Costs, per point and level: one `(n + 2)²` interpolation and the filters for the template
-//! and its 2 × 2 Hessian, then per iteration one `n × n` bilinear interpolation of the next
-//! image fused with the two sums of `b` (f32, rows padded with zeros to a multiple of 8 and
-//! summed per column, so the loops vectorise and no sum depends on the machine or the thread
-//! count). Nothing is allocated per point, no gradient image is built, and points are
-//! visited in raster order of window-sized cells so that neighbouring windows share the
-//! cache. On KITTI 06 (1000 corners, window 21, 4 levels) points take about 30 iterations
-//! over the levels; about one in ten runs into `max_iterations` at level 0 (slow drift
-//! along a weak direction, or no match) — OpenCV shows the same (about 8 % still move after
-//! 30 iterations). One thread, pyramids of both images included, the forward pass costs
-//! about as much as OpenCV's `calcOpticalFlowPyrLK` (`bench/peers/klt.py`); the
-//! forward–backward check doubles the tracking part.
+//! and its 2 × 2 Hessian, then per iteration one `n × n` interpolation of the next image and
+//! the two sums, in registers for windows up to 31 wide (rows padded with zeros to a multiple
+//! of 8). Nothing is allocated per point, no gradient image is built, and points are visited
+//! in raster order of window-sized cells so that neighbouring windows share the cache. On
+//! KITTI 06 (1000 corners, window 21, 4 levels) points take 24–40 iterations over the
+//! levels (mean per pair); some run into `max_iterations` at level 0 (slow drift along a
+//! weak direction, or no match), as in OpenCV. One thread, pyramids of both images included, the forward pass takes about
+//! two thirds of OpenCV's `calcOpticalFlowPyrLK` time (`bench/peers/klt.py`, which also
+//! compares the accuracy); the forward–backward check doubles the tracking part.
 //! Checks: a point whose window is ill-conditioned at level 0 (smaller eigenvalue of the mean
-//! `∇T ∇Tᵀ` below `min_eigenvalue`) is [`LostReason::IllConditioned`] (at coarser levels that
-//! level is skipped, as in OpenCV); one that ends outside the image (or whose window centre
-//! left the image extended by half a window during the iterations) is
-//! [`LostReason::OutOfImage`]; with `max_fb_error` set, every tracked point is tracked back
-//! from its new position and rejected ([`LostReason::ForwardBackward`]) when the round trip
-//! misses by more than that (Kalal, Mikolajczyk & Matas 2010, "Forward–backward error").
+//! `∇T ∇Tᵀ` over the window, pixels outside the image counting as zero, below
+//! `min_eigenvalue`) is [`LostReason::IllConditioned`] (at coarser levels that level is
+//! skipped, as in OpenCV); one that ends outside the image, whose window centre left the
+//! image extended by half a window during the iterations, or whose window kept too little
+//! inside the next image is [`LostReason::OutOfImage`]; with `max_fb_error` set, every
+//! tracked point is tracked back from its new position and rejected
+//! ([`LostReason::ForwardBackward`]) when the round trip misses by more than that (Kalal,
+//! Mikolajczyk & Matas 2010, "Forward–backward error"). At a coarse level, a point that
+//! leaves the image or wanders off by more than half a window keeps that level's starting
+//! flow.
 //! Conventions: points in level-0 pixel-centre coordinates; level `l` uses `p / 2ˡ` (module
-//! [`crate::pyramid`]). The residual is the mean absolute intensity error over the window at
-//! level 0 (full-scale units, so × 255 compares with OpenCV's `err` on 8-bit images). Windows
-//! that reach past the border sample replicated edge pixels.
+//! [`crate::pyramid`]). The residual is the mean absolute intensity error over the template's
+//! pixels inside the previous image at level 0 (full-scale units, so × 255 compares with
+//! OpenCV's `err` on 8-bit images).
 //! Failure modes: options out of range or pyramids whose levels differ in size are
 //! [`ImageError`]s; every bad point (non-finite, outside, on a flat, black or saturated patch)
 //! is a [`TrackStatus::Lost`] result, never a panic or a NaN position; a non-finite pixel of
@@ -54,6 +74,7 @@
 use nalgebra::{Matrix4, Vector4};
 use rayon::prelude::*;
 
+use crate::census::{Kernel, with_simd};
 use crate::image::{GrayF32, ImageError, check_same_size};
 use crate::pyramid::Pyramid;
 
@@ -104,7 +125,8 @@ impl Default for KltOptions {
 pub enum LostReason {
     /// The input point is not finite.
     NonFinite,
-    /// The point (or its window centre during the iterations) left the image.
+    /// The point (or its window centre during the iterations) left the image, or too little
+    /// of its window stayed inside the next image.
     OutOfImage,
     /// The template has too little texture in one direction at level 0.
     IllConditioned,
@@ -202,22 +224,12 @@ pub fn track(
         opts,
     });
     let one = |buf: &mut Scratch, p: &[f64; 2]| {
-        let mut r = fwd.track_point(*p, None, buf);
-        if let (Some(b), Some(max), TrackStatus::Tracked) = (&bwd, opts.max_fb_error, r.status) {
-            // Track back from the new position, starting from the reverse flow.
-            let guess = [p[0] - r.point[0], p[1] - r.point[1]];
-            let back = b.track_point(r.point, Some(guess), buf);
-            let error = if back.is_tracked() {
-                (back.point[0] - p[0]).hypot(back.point[1] - p[1])
-            } else {
-                f64::INFINITY
-            };
-            r.fb_error = Some(error);
-            if error.is_nan() || error > max {
-                r.status = TrackStatus::Lost(LostReason::ForwardBackward { error });
-            }
-        }
-        r
+        with_simd(PointJob {
+            fwd: &fwd,
+            bwd: bwd.as_ref(),
+            p: *p,
+            buf,
+        })
     };
     // Visit the points in raster order of their coarse cells, so that neighbouring windows
     // are tracked one after the other and share cache lines; the results go back in input
@@ -263,6 +275,40 @@ struct Tracker<'a> {
     opts: &'a KltOptions,
 }
 
+/// One point, forward (and back when the check is on), as a [`Kernel`] so that all its loops
+/// are compiled for the instruction set chosen at run time.
+struct PointJob<'a> {
+    fwd: &'a Tracker<'a>,
+    bwd: Option<&'a Tracker<'a>>,
+    p: [f64; 2],
+    buf: &'a mut Scratch,
+}
+
+impl Kernel for PointJob<'_> {
+    type Output = TrackResult;
+
+    #[inline(always)]
+    fn run(self) -> TrackResult {
+        let Self { fwd, bwd, p, buf } = self;
+        let mut r = fwd.track_point(p, None, buf);
+        if let (Some(b), Some(max), TrackStatus::Tracked) = (bwd, fwd.opts.max_fb_error, r.status) {
+            // Track back from the new position, starting from the reverse flow.
+            let guess = [p[0] - r.point[0], p[1] - r.point[1]];
+            let back = b.track_point(r.point, Some(guess), buf);
+            let error = if back.is_tracked() {
+                (back.point[0] - p[0]).hypot(back.point[1] - p[1])
+            } else {
+                f64::INFINITY
+            };
+            r.fb_error = Some(error);
+            if error.is_nan() || error > max {
+                r.status = TrackStatus::Lost(LostReason::ForwardBackward { error });
+            }
+        }
+        r
+    }
+}
+
 /// Scharr's smoothing taps (module [`crate::gradient`]); the derivative taps are `[−½, 0, ½]`.
 const SCHARR_SMOOTH: [f32; 3] = [3.0 / 16.0, 10.0 / 16.0, 3.0 / 16.0];
 
@@ -277,9 +323,11 @@ struct WindowGrid {
     x0: i64,
     y0: i64,
     w: [f32; 4],
+    frac: [f32; 2],
 }
 
 impl WindowGrid {
+    #[inline(always)]
     fn new(cx: f64, cy: f64, r: usize) -> Self {
         let (fx0, fy0) = ((cx - r as f64).floor(), (cy - r as f64).floor());
         let (ax, ay) = ((cx - r as f64 - fx0) as f32, (cy - r as f64 - fy0) as f32);
@@ -292,66 +340,43 @@ impl WindowGrid {
                 (1.0 - ax) * ay,
                 ax * ay,
             ],
+            frac: [ax, ay],
         }
     }
+}
 
-    /// Calls `f(j, a, b)` for the rows `j < n` of the window on `img`, where `a` and `b` are
-    /// the `ns + 1` source samples of image rows `y0 + j` and `y0 + j + 1` from column `x0`
-    /// (slices of the image where the support is inside, copies with replicated borders in
-    /// `tmp` — `2 (ns + 1)` samples — otherwise).
-    #[inline(always)]
-    fn rows(
-        &self,
-        img: &GrayF32,
-        n: usize,
-        ns: usize,
-        tmp: &mut [f32],
-        mut f: impl FnMut(usize, &[f32], &[f32]),
-    ) {
-        let (w, h) = (i64::from(img.width()), i64::from(img.height()));
-        let data = img.data();
-        if self.x0 >= 0 && self.y0 >= 0 && self.x0 + (ns as i64) < w && self.y0 + (n as i64) < h {
-            let stride = w as usize;
-            let mut base = self.y0 as usize * stride + self.x0 as usize;
-            for j in 0..n {
-                f(
-                    j,
-                    &data[base..=base + ns],
-                    &data[base + stride..=base + stride + ns],
-                );
-                base += stride;
-            }
-        } else if self.x0 >= 0 && self.x0 + (ns as i64) < w {
-            // Only rows outside: clamp the row index, slice the columns.
-            let x0 = self.x0 as usize;
-            for j in 0..n {
-                let y = self.y0 + j as i64;
-                let ra = img.row(y.clamp(0, h - 1) as u32);
-                let rb = img.row((y + 1).clamp(0, h - 1) as u32);
-                f(j, &ra[x0..=x0 + ns], &rb[x0..=x0 + ns]);
-            }
-        } else {
-            // Columns outside: copy the part inside and replicate the edge samples.
-            let m = ns as i64 + 1;
-            let lo = (-self.x0).clamp(0, m) as usize;
-            let hi = (w - self.x0).clamp(lo as i64, m) as usize;
-            let (ta, tb) = tmp[..2 * (ns + 1)].split_at_mut(ns + 1);
-            for j in 0..n {
-                let y = self.y0 + j as i64;
-                let ra = img.row(y.clamp(0, h - 1) as u32);
-                let rb = img.row((y + 1).clamp(0, h - 1) as u32);
-                for (t, r) in [(&mut *ta, ra), (&mut *tb, rb)] {
-                    t[..lo].fill(r[0]);
-                    if hi > lo {
-                        let s0 = (self.x0 + lo as i64) as usize;
-                        t[lo..hi].copy_from_slice(&r[s0..s0 + hi - lo]);
-                    }
-                    t[hi..].fill(r[r.len() - 1]);
-                }
-                f(j, ta, tb);
-            }
-        }
+/// The `rows × cols` samples of `img` from column `x0`, row `y0`, as a slice and its row
+/// stride: a view of the image where they all lie inside it, otherwise a copy into `buf`
+/// (at least `rows · cols` long) with the coordinates clamped to the image (replicated
+/// borders).
+#[inline(always)]
+fn support<'a>(
+    img: &'a GrayF32,
+    x0: i64,
+    y0: i64,
+    cols: usize,
+    rows: usize,
+    buf: &'a mut [f32],
+) -> (&'a [f32], usize) {
+    let (w, h) = (i64::from(img.width()), i64::from(img.height()));
+    if x0 >= 0 && y0 >= 0 && x0 + cols as i64 <= w && y0 + rows as i64 <= h {
+        let s = w as usize;
+        let start = y0 as usize * s + x0 as usize;
+        return (&img.data()[start..start + (rows - 1) * s + cols], s);
     }
+    let buf = &mut buf[..rows * cols];
+    let lo = (-x0).clamp(0, cols as i64) as usize;
+    let hi = (w - x0).clamp(lo as i64, cols as i64) as usize;
+    for (j, out) in buf.chunks_exact_mut(cols).enumerate() {
+        let r = img.row((y0 + j as i64).clamp(0, h - 1) as u32);
+        out[..lo].fill(r[0]);
+        if hi > lo {
+            let s0 = (x0 + lo as i64) as usize;
+            out[lo..hi].copy_from_slice(&r[s0..s0 + hi - lo]);
+        }
+        out[hi..].fill(r[r.len() - 1]);
+    }
+    (buf, cols)
 }
 
 /// Bilinear interpolation of one padded row: the `ns` outputs `out` from the `ns + 1`
@@ -359,7 +384,7 @@ impl WindowGrid {
 #[inline(always)]
 fn interpolate_row(a: &[f32], b: &[f32], w: [f32; 4], out: &mut [f32]) {
     let ns = out.len();
-    let (a0, a1, b0, b1) = (&a[..ns], &a[1..=ns], &b[..ns], &b[1..=ns]);
+    let (a0, a1, b0, b1) = (&a[..ns], &a[1..ns + 1], &b[..ns], &b[1..ns + 1]);
     let [w00, w01, w10, w11] = w;
     for k in 0..ns {
         out[k] = w00 * a0[k] + w01 * a1[k] + w10 * b0[k] + w11 * b1[k];
@@ -395,30 +420,188 @@ fn row_sums<const M: usize>(
     acc
 }
 
-/// `sx += ∂T/∂x · e` and `sy += ∂T/∂y · e` column by column over one padded row, with
-/// `e = I − T` and `I` interpolated from the source rows `a` and `b` (per-column sums, not a
-/// reduction, so the loop vectorises without reordering any sum).
+/// `(Σ ∂T/∂x · I, Σ ∂T/∂y · I)` over the window rows `rows`, for rows of `C · LANES` padded
+/// columns, with `I` the next image interpolated bilinearly at fractional offsets `(ax, ay)`
+/// from the source rows `src` (stride `st`; the source row of the first window row first):
+/// each source row is interpolated horizontally once, `h = r₀ + ax (r₁ − r₀)`, and each
+/// window row vertically from two of those, `I = h₀ + ay (h₁ − h₀)`. Per-column sums over the
+/// rows, then [`lane_sum`], kept in registers; [`window_sums_any`] does the same arithmetic
+/// in the same order for any width.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn accumulate_row2(
-    a: &[f32],
-    b: &[f32],
-    w: [f32; 4],
+fn window_sums<const C: usize>(
+    src: &[f32],
+    st: usize,
+    [ax, ay]: [f32; 2],
+    rows: std::ops::Range<usize>,
+    gx: &[f32],
+    gy: &[f32],
+) -> (f32, f32) {
+    let ns = C * LANES;
+    let mut sx = [[0.0f32; LANES]; C];
+    let mut sy = [[0.0f32; LANES]; C];
+    let j0 = rows.start;
+    let mut h0 = horizontal::<C>(&src[..ns + 1], ax);
+    for j in rows {
+        let o = (j - j0 + 1) * st;
+        let h1 = horizontal::<C>(&src[o..o + ns + 1], ax);
+        let (xr, yr) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+        for c in 0..C {
+            let (xv, yv) = (
+                &xr[c * LANES..(c + 1) * LANES],
+                &yr[c * LANES..(c + 1) * LANES],
+            );
+            for k in 0..LANES {
+                let i = h0[c][k] + ay * (h1[c][k] - h0[c][k]);
+                sx[c][k] += xv[k] * i;
+                sy[c][k] += yv[k] * i;
+            }
+        }
+        h0 = h1;
+    }
+    (lane_sum(sx.as_flattened()), lane_sum(sy.as_flattened()))
+}
+
+/// `r₀ + ax (r₁ − r₀)` for the `C · LANES` column pairs of the `C · LANES + 1` samples `r`.
+#[inline(always)]
+fn horizontal<const C: usize>(r: &[f32], ax: f32) -> [[f32; LANES]; C] {
+    let mut h = [[0.0f32; LANES]; C];
+    for (c, h) in h.iter_mut().enumerate() {
+        let (r0, r1) = (
+            &r[c * LANES..(c + 1) * LANES],
+            &r[c * LANES + 1..(c + 1) * LANES + 1],
+        );
+        for k in 0..LANES {
+            h[k] = r0[k] + ax * (r1[k] - r0[k]);
+        }
+    }
+    h
+}
+
+/// [`window_sums`] for any padded width `ns` (a multiple of [`LANES`]), with the sums and the
+/// interpolated rows in `work` (at least `4 ns` long) instead of registers.
+#[inline(always)]
+fn window_sums_any(
+    src: &[f32],
+    st: usize,
+    [ax, ay]: [f32; 2],
+    rows: std::ops::Range<usize>,
+    gx: &[f32],
+    gy: &[f32],
+    ns: usize,
+    work: &mut [f32],
+) -> (f32, f32) {
+    let (sums, h) = work[..4 * ns].split_at_mut(2 * ns);
+    let (sx, sy) = sums.split_at_mut(ns);
+    let (h0, h1) = h.split_at_mut(ns);
+    sx.fill(0.0);
+    sy.fill(0.0);
+    let hrow = |o: usize, h: &mut [f32]| {
+        let (r0, r1) = (&src[o..o + ns], &src[o + 1..o + ns + 1]);
+        for k in 0..ns {
+            h[k] = r0[k] + ax * (r1[k] - r0[k]);
+        }
+    };
+    let j0 = rows.start;
+    hrow(0, h0);
+    for j in rows {
+        hrow((j - j0 + 1) * st, h1);
+        let (xr, yr) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+        for k in 0..ns {
+            let i = h0[k] + ay * (h1[k] - h0[k]);
+            sx[k] += xr[k] * i;
+            sy[k] += yr[k] * i;
+        }
+        h0.copy_from_slice(h1);
+    }
+    (lane_sum(sx), lane_sum(sy))
+}
+
+/// `(Σ ∂T/∂x · T, Σ ∂T/∂y · T)` over the window rows `rows`, summed like [`window_sums`]
+/// (per column over the rows, then [`lane_sum`]), with `work` at least `2 ns` long.
+#[inline(always)]
+fn template_sums(
+    rows: std::ops::Range<usize>,
     t: &[f32],
     gx: &[f32],
     gy: &[f32],
-    sx: &mut [f32],
-    sy: &mut [f32],
-) {
-    let ns = t.len();
-    let (a0, a1, b0, b1) = (&a[..ns], &a[1..=ns], &b[..ns], &b[1..=ns]);
-    let (gx, gy, sx, sy) = (&gx[..ns], &gy[..ns], &mut sx[..ns], &mut sy[..ns]);
-    let [w00, w01, w10, w11] = w;
-    for k in 0..ns {
-        let e = w00 * a0[k] + w01 * a1[k] + w10 * b0[k] + w11 * b1[k] - t[k];
-        sx[k] += gx[k] * e;
-        sy[k] += gy[k] * e;
+    ns: usize,
+    work: &mut [f32],
+) -> (f32, f32) {
+    let (sx, sy) = work[..2 * ns].split_at_mut(ns);
+    sx.fill(0.0);
+    sy.fill(0.0);
+    for j in rows {
+        let row = j * ns..(j + 1) * ns;
+        let (tr, xr, yr) = (&t[row.clone()], &gx[row.clone()], &gy[row]);
+        for k in 0..ns {
+            sx[k] += xr[k] * tr[k];
+            sy[k] += yr[k] * tr[k];
+        }
     }
+    (lane_sum(sx), lane_sum(sy))
+}
+
+/// The normal equations of one Gauss–Newton step over the window pixels in the column range
+/// `cols` and row range `rows` only (the slow path for windows that reach past the next
+/// image's border): per-column sums, then [`lane_sum`], of `[xx, xy, yy, x e, y e, x t, y t,
+/// t t, x, y, t, 1, t e, e]` with `x, y = ∂T/∂x, ∂T/∂y`, `t = T`, `e = I − gain · T − bias`,
+/// `I` interpolated from the source rows `src` (stride `st`, the row of window row `j_src`
+/// first). `mask` (`ns`) and `work` (`14 ns`) are scratch.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn clipped_sums(
+    src: &[f32],
+    st: usize,
+    w: [f32; 4],
+    rows: std::ops::Range<usize>,
+    j_src: usize,
+    cols: std::ops::Range<usize>,
+    [t, gx, gy]: [&[f32]; 3],
+    [gain, bias]: [f32; 2],
+    mask: &mut [f32],
+    irow: &mut [f32],
+    work: &mut [f32],
+) -> [f64; 14] {
+    let ns = mask.len();
+    mask.fill(0.0);
+    mask[cols].fill(1.0);
+    let work = &mut work[..14 * ns];
+    work.fill(0.0);
+    let mut s: [&mut [f32]; 14] = {
+        let mut it = work.chunks_exact_mut(ns);
+        std::array::from_fn(|_| it.next().expect("14 rows"))
+    };
+    for j in rows {
+        let o = (j - j_src) * st;
+        interpolate_row(&src[o..o + ns + 1], &src[o + st..o + st + ns + 1], w, irow);
+        let row = j * ns..(j + 1) * ns;
+        let (tr, xr, yr) = (&t[row.clone()], &gx[row.clone()], &gy[row]);
+        for k in 0..ns {
+            let m = mask[k];
+            let (x, y, tm) = (m * xr[k], m * yr[k], m * tr[k]);
+            let e = m * (irow[k] - gain * tr[k] - bias);
+            let v = [
+                x * x,
+                x * y,
+                y * y,
+                x * e,
+                y * e,
+                x * tr[k],
+                y * tr[k],
+                tm * tr[k],
+                x,
+                y,
+                tm,
+                m,
+                tm * e,
+                e,
+            ];
+            for (a, v) in s.iter_mut().zip(v) {
+                a[k] += v;
+            }
+        }
+    }
+    std::array::from_fn(|i| f64::from(lane_sum(s[i])))
 }
 
 /// Sum of a padded row, in a fixed order.
@@ -451,6 +634,79 @@ fn chunk(s: &[f32], c: usize) -> &[f32; LANES] {
         .expect("chunk inside")
 }
 
+/// The half-open range of window pixels `k < n` (columns or rows) whose bilinear support
+/// `x0 + k, x0 + k + 1` lies inside `0 ..= size − 1`.
+#[inline(always)]
+fn inside_range(x0: i64, n: usize, size: u32) -> (usize, usize) {
+    let lo = (-x0).clamp(0, n as i64);
+    let hi = (i64::from(size) - 1 - x0).clamp(lo, n as i64);
+    (lo as usize, hi as usize)
+}
+
+/// The normal equations of a translation step over a rectangle of window pixels (those inside
+/// both images, when the window reaches past the next image's border).
+struct Clip {
+    /// Columns `c0..c1`, rows `r0..r1` of the window: `[c0, c1, r0, r1]`.
+    rect: [usize; 4],
+    /// The inverse Hessian `[h00, h01, h11]`.
+    h2: [f64; 3],
+    /// `Σ ∇T · T` over the rectangle.
+    tx: f64,
+    ty: f64,
+}
+
+impl Clip {
+    /// Masks the gradients to `rect` (into `masked`) and sums the normal equations over it,
+    /// in the order of the unclipped sums; `None` when the rectangle is ill-conditioned
+    /// (its smaller eigenvalue over the whole window `area` below the threshold).
+    #[inline(always)]
+    fn new(
+        rect: [usize; 4],
+        [t, gx, gy]: [&[f32]; 3],
+        ns: usize,
+        [gxm, gym]: [&mut [f32]; 2],
+        work: &mut [f32],
+        area: f64,
+        opts: &KltOptions,
+    ) -> Option<Self> {
+        let [c0, c1, r0, r1] = rect;
+        let (s, _) = work.split_at_mut(5 * ns);
+        s.fill(0.0);
+        let (sxx, s) = s.split_at_mut(ns);
+        let (sxy, s) = s.split_at_mut(ns);
+        let (syy, s) = s.split_at_mut(ns);
+        let (stx, sty) = s.split_at_mut(ns);
+        for j in r0..r1 {
+            let row = j * ns..(j + 1) * ns;
+            let (xm, ym) = (&mut gxm[row.clone()], &mut gym[row.clone()]);
+            xm.fill(0.0);
+            ym.fill(0.0);
+            xm[c0..c1].copy_from_slice(&gx[j * ns + c0..j * ns + c1]);
+            ym[c0..c1].copy_from_slice(&gy[j * ns + c0..j * ns + c1]);
+            let tr = &t[row];
+            for k in 0..ns {
+                sxx[k] += xm[k] * xm[k];
+                sxy[k] += xm[k] * ym[k];
+                syy[k] += ym[k] * ym[k];
+                stx[k] += xm[k] * tr[k];
+                sty[k] += ym[k] * tr[k];
+            }
+        }
+        let [a, b, c, tx, ty] = [&*sxx, sxy, syy, stx, sty].map(|v| f64::from(lane_sum(v)));
+        let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+        if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
+            return None;
+        }
+        let det = a * c - b * b;
+        Some(Self {
+            rect,
+            h2: [c / det, -b / det, a / det],
+            tx,
+            ty,
+        })
+    }
+}
+
 /// Per-level outcome of the iterations.
 enum LevelOutcome {
     /// Converged or ran out of iterations; the flow and the iteration count.
@@ -462,6 +718,7 @@ enum LevelOutcome {
 }
 
 impl Tracker<'_> {
+    #[inline(always)]
     fn track_point(&self, p: [f64; 2], guess: Option<[f64; 2]>, buf: &mut Scratch) -> TrackResult {
         let lost = |reason, point| TrackResult {
             point,
@@ -537,70 +794,105 @@ impl Tracker<'_> {
     }
 
     /// Gauss–Newton iterations at level `l` for the point `pl` (level pixels) from flow `d`.
+    #[inline(always)]
     fn track_level(&self, l: usize, pl: [f64; 2], d0: [f64; 2], buf: &mut Scratch) -> LevelOutcome {
         let opts = self.opts;
         let (n, ns) = (buf.n, buf.ns);
         let r = n / 2;
-        let np = (n * n) as f64;
         let grid = WindowGrid::new(pl[0], pl[1], r);
         let Scratch {
             t,
             gx,
             gy,
             mask,
+            cmask,
+            gxm,
+            gym,
             irow,
             patch,
-            tmp,
-            col_sums,
+            border,
+            work,
             ..
         } = buf;
+        let from = &self.from.levels[l];
+        // Window pixels whose bilinear support lies inside the image: columns `k0..k1`, rows
+        // `j0..j1`. The others get zero gradient (and, with gain and bias, zero Jacobian), so
+        // that samples from beyond the border do not count, as in OpenCV.
+        let (k0, k1) = inside_range(grid.x0, n, from.width());
+        let (j0, j1) = inside_range(grid.y0, n, from.height());
+        if k0 >= k1 || j0 >= j1 {
+            return LevelOutcome::IllConditioned;
+        }
+        mask.fill(0.0);
+        mask[k0..k1].fill(1.0);
+        let np = ((k1 - k0) * (j1 - j0)) as f64;
         // Template and its Scharr gradients, rows padded with zeros to `ns`: the window grown
-        // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2`), and the
+        // by one pixel on every side is interpolated once (`n + 2` rows of `ns + 2` rounded
+        // up to a multiple of `LANES`), and the
         // 3 × 3 derivative filters run on that patch, which equals interpolating the
         // gradient images (the two are linear and commute) at a third of the memory traffic.
-        let ps = ns + 2;
-        WindowGrid::new(pl[0], pl[1], r + 1).rows(
-            &self.from.levels[l],
-            n + 2,
-            ps,
-            tmp,
-            |j, a, b| interpolate_row(a, b, grid.w, &mut patch[j * ps..(j + 1) * ps]),
-        );
+        let ps = (ns + 2).div_ceil(LANES) * LANES;
+        {
+            let (src, st) = support(from, grid.x0 - 1, grid.y0 - 1, ps + 1, n + 3, border);
+            for (j, out) in patch.chunks_exact_mut(ps).enumerate() {
+                let a = &src[j * st..j * st + ps + 1];
+                let b = &src[(j + 1) * st..(j + 1) * st + ps + 1];
+                interpolate_row(a, b, grid.w, out);
+            }
+        }
         let [s0, s1, s2] = SCHARR_SMOOTH;
         for j in 0..n {
-            let p0 = &patch[j * ps..(j + 1) * ps];
-            let p1 = &patch[(j + 1) * ps..(j + 2) * ps];
-            let p2 = &patch[(j + 2) * ps..(j + 3) * ps];
             let row = j * ns..(j + 1) * ns;
             let (tr, xr, yr) = (&mut t[row.clone()], &mut gx[row.clone()], &mut gy[row]);
-            for k in 0..ns {
-                tr[k] = p1[k + 1];
-                xr[k] = 0.5
-                    * (s0 * (p0[k + 2] - p0[k])
-                        + s1 * (p1[k + 2] - p1[k])
-                        + s2 * (p2[k + 2] - p2[k]));
-                yr[k] = 0.5
-                    * (s0 * (p2[k] - p0[k])
-                        + s1 * (p2[k + 1] - p0[k + 1])
-                        + s2 * (p2[k + 2] - p0[k + 2]));
+            if !(j0..j1).contains(&j) {
+                tr.fill(0.0);
+                xr.fill(0.0);
+                yr.fill(0.0);
+                continue;
             }
-            tr[n..].fill(0.0);
-            xr[n..].fill(0.0);
-            yr[n..].fill(0.0);
+            // The three patch rows, each at column offsets 0, 1 and 2 (sliced to `ns` so the
+            // loop has no bounds checks and vectorises).
+            let cut = |j: usize| {
+                let p = &patch[j * ps..(j + 1) * ps];
+                (&p[..ns], &p[1..ns + 1], &p[2..ns + 2])
+            };
+            let ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22)) =
+                (cut(j), cut(j + 1), cut(j + 2));
+            let (tr, xr, yr) = (&mut tr[..ns], &mut xr[..ns], &mut yr[..ns]);
+            for k in 0..ns {
+                tr[k] = p11[k];
+                xr[k] = 0.5
+                    * (s0 * (p02[k] - p00[k]) + s1 * (p12[k] - p10[k]) + s2 * (p22[k] - p20[k]));
+                yr[k] = 0.5
+                    * (s0 * (p20[k] - p00[k]) + s1 * (p21[k] - p01[k]) + s2 * (p22[k] - p02[k]));
+            }
+            for k in (0..k0).chain(k1..ns) {
+                tr[k] = 0.0;
+                xr[k] = 0.0;
+                yr[k] = 0.0;
+            }
         }
         let (t, gx, gy, mask) = (&*t, &*gx, &*gy, &*mask);
-        let mut acc = [[0.0f32; LANES]; 3];
-        for c in 0..n * ns / LANES {
-            let (x, y) = (chunk(gx, c), chunk(gy, c));
-            for k in 0..LANES {
-                acc[0][k] += x[k] * x[k];
-                acc[1][k] += x[k] * y[k];
-                acc[2][k] += y[k] * y[k];
+        // Per-column sums over the rows, then [`lane_sum`] (vectorised, a fixed order).
+        let (sxx, rest) = work[..3 * ns].split_at_mut(ns);
+        let (sxy, syy) = rest.split_at_mut(ns);
+        sxx.fill(0.0);
+        sxy.fill(0.0);
+        syy.fill(0.0);
+        for j in j0..j1 {
+            let (x, y) = (&gx[j * ns..(j + 1) * ns], &gy[j * ns..(j + 1) * ns]);
+            for k in 0..ns {
+                sxx[k] += x[k] * x[k];
+                sxy[k] += x[k] * y[k];
+                syy[k] += y[k] * y[k];
             }
         }
-        let [a, b, c] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
+        let acc = [lane_sum(sxx), lane_sum(sxy), lane_sum(syy)];
+        let [a, b, c] = acc.map(f64::from);
+        // The threshold is on the mean over the whole window (OpenCV's `minEigThreshold`).
         let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
-        if min_eig.is_nan() || min_eig / np < opts.min_eigenvalue || min_eig <= 0.0 {
+        let area = (n * n) as f64;
+        if min_eig.is_nan() || min_eig / area < opts.min_eigenvalue || min_eig <= 0.0 {
             return LevelOutcome::IllConditioned;
         }
         // Hessian inverse: spatial 2 × 2, or 4 × 4 with gain and bias.
@@ -608,7 +900,7 @@ impl Tracker<'_> {
         let h2 = [c / det, -b / det, a / det];
         let h4 = if opts.gain_bias {
             let mut acc = [[0.0f32; LANES]; 6];
-            for ch in 0..n * ns / LANES {
+            for ch in j0 * ns / LANES..j1 * ns / LANES {
                 let (tv, x, y) = (chunk(t, ch), chunk(gx, ch), chunk(gy, ch));
                 for k in 0..LANES {
                     acc[0][k] += tv[k];
@@ -630,6 +922,9 @@ impl Tracker<'_> {
         } else {
             None
         };
+        // `b = Σ ∇T (I − T)`: the template part once per level.
+        let (tx, ty) = template_sums(j0..j1, t, gx, gy, ns, work);
+        let (tx, ty) = (f64::from(tx), f64::from(ty));
         let level = &self.to.levels[l];
         let (lw, lh) = (f64::from(level.width()), f64::from(level.height()));
         let (mut gain, mut bias) = (1.0f32, 0.0f32);
@@ -637,6 +932,10 @@ impl Tracker<'_> {
         let mut prev_step = [0.0f64; 2];
         let eps2 = opts.epsilon * opts.epsilon;
         let rf = r as f64;
+        // Rows of the next image the window's rows `j0..j1` read: `j1 − j0 + 1`, `ns + 1`
+        // samples each.
+        let (rows, cols) = (j1 - j0 + 1, ns + 1);
+        let mut clip: Option<Clip> = None;
         let mut it = 0;
         while it < opts.max_iterations {
             let (qx, qy) = (pl[0] + d[0], pl[1] + d[1]);
@@ -646,37 +945,110 @@ impl Tracker<'_> {
             }
             let g = WindowGrid::new(qx, qy, r);
             it += 1;
-            let step = if let Some(hi) = &h4 {
-                let mut acc = [[0.0f32; LANES]; 4];
-                g.rows(level, n, ns, tmp, |j, ra, rb| {
-                    interpolate_row(ra, rb, g.w, irow);
-                    let row = j * ns..(j + 1) * ns;
-                    let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
-                    let s = row_sums([x, y, tv, mask], irow, tv, gain, bias);
-                    add_lanes(&mut acc, &s);
-                });
-                let [bx, by, bt, b1] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
-                let v = hi * Vector4::new(bx, by, bt, b1);
-                gain += v[2] as f32;
-                bias += v[3] as f32;
-                if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
-                    // Photometric model broke down; keep the translation estimate.
-                    gain = 1.0;
-                    bias = 0.0;
+            let (src, st) = support(level, g.x0, g.y0 + j0 as i64, cols, rows, border);
+            // Pixels whose sample in the next image lies outside it do not count either: where
+            // the window reaches past the next image's border, the normal equations are built
+            // over the pixels inside both images.
+            let (kk0, kk1) = inside_range(g.x0, n, level.width());
+            let (jj0, jj1) = inside_range(g.y0, n, level.height());
+            let clipped = kk0 > k0 || kk1 < k1 || jj0 > j0 || jj1 < j1;
+            let step = match &h4 {
+                None => {
+                    // The window pixels that count, their gradients and normal equations: the
+                    // level's, or (where the window reaches past the next image's border) those
+                    // of the rectangle inside both images, masked.
+                    let (rows_in, gxs, gys, h, [sx0, sy0]) = if clipped {
+                        let rect = [k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1)];
+                        let [c0, c1, r0, r1] = rect;
+                        if c0 >= c1 || r0 >= r1 {
+                            return LevelOutcome::Left(d, it);
+                        }
+                        if clip.as_ref().is_none_or(|c| c.rect != rect) {
+                            // Kept while the rectangle stays the same.
+                            match Clip::new(rect, [t, gx, gy], ns, [gxm, gym], work, area, opts) {
+                                Some(c) => clip = Some(c),
+                                None => return LevelOutcome::Left(d, it),
+                            }
+                        }
+                        let c = clip.as_ref().expect("set above");
+                        (r0..r1, &*gxm, &*gym, c.h2, [c.tx, c.ty])
+                    } else {
+                        (j0..j1, gx, gy, h2, [tx, ty])
+                    };
+                    let (src, f) = (&src[(rows_in.start - j0) * st..], g.frac);
+                    let (bx, by) = match ns / LANES {
+                        1 => window_sums::<1>(src, st, f, rows_in, gxs, gys),
+                        2 => window_sums::<2>(src, st, f, rows_in, gxs, gys),
+                        3 => window_sums::<3>(src, st, f, rows_in, gxs, gys),
+                        4 => window_sums::<4>(src, st, f, rows_in, gxs, gys),
+                        _ => window_sums_any(src, st, f, rows_in, gxs, gys, ns, work),
+                    };
+                    let (bx, by) = (f64::from(bx) - sx0, f64::from(by) - sy0);
+                    [h[0] * bx + h[1] * by, h[1] * bx + h[2] * by]
                 }
-                let g = f64::from(gain);
-                [v[0] / g, v[1] / g]
-            } else {
-                let (sx, sy) = col_sums.split_at_mut(ns);
-                sx.fill(0.0);
-                sy.fill(0.0);
-                g.rows(level, n, ns, tmp, |j, ra, rb| {
-                    let row = j * ns..(j + 1) * ns;
-                    let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
-                    accumulate_row2(ra, rb, g.w, tv, x, y, sx, sy);
-                });
-                let (bx, by) = (f64::from(lane_sum(sx)), f64::from(lane_sum(sy)));
-                [h2[0] * bx + h2[1] * by, h2[1] * bx + h2[2] * by]
+                Some(_) if clipped => {
+                    let (c0, c1, r0, r1) = (k0.max(kk0), k1.min(kk1), j0.max(jj0), j1.min(jj1));
+                    if c0 >= c1 || r0 >= r1 {
+                        return LevelOutcome::Left(d, it);
+                    }
+                    let s = clipped_sums(
+                        src,
+                        st,
+                        g.w,
+                        r0..r1,
+                        j0,
+                        c0..c1,
+                        [t, gx, gy],
+                        [gain, bias],
+                        cmask,
+                        irow,
+                        work,
+                    );
+                    let [a, b, c, bx, by, sxt, syt, stt, sx, sy, st1, cnt, bt, b1] = s;
+                    let min_eig = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+                    if !(min_eig / area >= opts.min_eigenvalue && min_eig > 0.0) {
+                        // Too little of the window is left inside the next image.
+                        return LevelOutcome::Left(d, it);
+                    }
+                    let h = Matrix4::new(
+                        a, b, sxt, sx, b, c, syt, sy, sxt, syt, stt, st1, sx, sy, st1, cnt,
+                    );
+                    let Some(hi) = h.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()))
+                    else {
+                        return LevelOutcome::Left(d, it);
+                    };
+                    let v = hi * Vector4::new(bx, by, bt, b1);
+                    gain += v[2] as f32;
+                    bias += v[3] as f32;
+                    if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
+                        gain = 1.0;
+                        bias = 0.0;
+                    }
+                    let g = f64::from(gain);
+                    [v[0] / g, v[1] / g]
+                }
+                Some(hi) => {
+                    let mut acc = [[0.0f32; LANES]; 4];
+                    for j in j0..j1 {
+                        let o = (j - j0) * st;
+                        interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
+                        let row = j * ns..(j + 1) * ns;
+                        let (x, y, tv) = (&gx[row.clone()], &gy[row.clone()], &t[row]);
+                        let s = row_sums([x, y, tv, mask], irow, tv, gain, bias);
+                        add_lanes(&mut acc, &s);
+                    }
+                    let [bx, by, bt, b1] = acc.map(|s| f64::from(s.iter().sum::<f32>()));
+                    let v = hi * Vector4::new(bx, by, bt, b1);
+                    gain += v[2] as f32;
+                    bias += v[3] as f32;
+                    if !(gain.is_finite() && gain > 0.1 && bias.is_finite()) {
+                        // Photometric model broke down; keep the translation estimate.
+                        gain = 1.0;
+                        bias = 0.0;
+                    }
+                    let g = f64::from(gain);
+                    [v[0] / g, v[1] / g]
+                }
             };
             if !(step[0].is_finite() && step[1].is_finite()) {
                 break;
@@ -702,11 +1074,13 @@ impl Tracker<'_> {
             prev_step = step;
         }
         if l == 0 {
-            // Residual at the final position.
+            // Mean absolute residual over the counted pixels at the final position.
             let g = WindowGrid::new(pl[0] + d[0], pl[1] + d[1], r);
+            let (src, st) = support(level, g.x0, g.y0 + j0 as i64, cols, rows, border);
             let mut acc = [0.0f32; LANES];
-            g.rows(level, n, ns, tmp, |j, ra, rb| {
-                interpolate_row(ra, rb, g.w, irow);
+            for j in j0..j1 {
+                let o = (j - j0) * st;
+                interpolate_row(&src[o..o + cols], &src[o + st..o + st + cols], g.w, irow);
                 let tv = &t[j * ns..(j + 1) * ns];
                 let (iv, _) = irow.as_chunks::<LANES>();
                 let (tv, _) = tv.as_chunks::<LANES>();
@@ -716,8 +1090,8 @@ impl Tracker<'_> {
                         acc[k] += m[k] * (iv[k] - gain * tv[k] - bias).abs();
                     }
                 }
-            });
-            let m = acc.iter().sum::<f32>() / (n * n) as f32;
+            }
+            let m = acc.iter().sum::<f32>() / np as f32;
             buf.residual = if m.is_finite() { m } else { f32::MAX };
         }
         LevelOutcome::Done(d, it)
@@ -733,8 +1107,9 @@ fn finite_or(q: [f64; 2], p: [f64; 2]) -> [f64; 2] {
 }
 
 /// Per-thread buffers, reused from point to point: the template and its gradients (rows
-/// padded with zeros to `ns`, a multiple of [`LANES`]), the mask of the real columns, and
-/// the border copies of [`WindowGrid::rows`].
+/// padded with zeros to `ns`, a multiple of [`LANES`]), the masks of the counted columns
+/// (template, and clipped by the next image), the gradients masked to a [`Clip`], the
+/// interpolated patch, the border copies of [`support`] and the per-column sums.
 struct Scratch {
     n: usize,
     ns: usize,
@@ -742,29 +1117,33 @@ struct Scratch {
     gx: Vec<f32>,
     gy: Vec<f32>,
     mask: Vec<f32>,
+    cmask: Vec<f32>,
+    gxm: Vec<f32>,
+    gym: Vec<f32>,
     irow: Vec<f32>,
     patch: Vec<f32>,
-    tmp: Vec<f32>,
-    col_sums: Vec<f32>,
+    border: Vec<f32>,
+    work: Vec<f32>,
     residual: f32,
 }
 
 impl Scratch {
     fn new(n: usize) -> Self {
         let ns = n.div_ceil(LANES) * LANES;
-        let mut mask = vec![0.0; ns];
-        mask[..n].fill(1.0);
         Self {
             n,
             ns,
             t: vec![0.0; n * ns],
             gx: vec![0.0; n * ns],
             gy: vec![0.0; n * ns],
-            mask,
+            mask: vec![0.0; ns],
+            cmask: vec![0.0; ns],
+            gxm: vec![0.0; n * ns],
+            gym: vec![0.0; n * ns],
             irow: vec![0.0; ns],
-            patch: vec![0.0; (n + 2) * (ns + 2)],
-            tmp: vec![0.0; 2 * (ns + 3)],
-            col_sums: vec![0.0; 2 * ns],
+            patch: vec![0.0; (n + 2) * (ns + 2).div_ceil(LANES) * LANES],
+            border: vec![0.0; (n + 3) * ((ns + 2).div_ceil(LANES) * LANES + 1)],
+            work: vec![0.0; 14 * ns],
             residual: 0.0,
         }
     }
@@ -1028,6 +1407,140 @@ mod tests {
             ),
             "{:?}",
             res[1]
+        );
+    }
+
+    /// Random rows for the window kernels: `rows + 1` source rows of `ns + 1` samples
+    /// (stride `ns + 5`) and `rows × ns` gradients.
+    fn kernel_data(ns: usize, rows: usize, seed: u64) -> (Vec<f32>, usize, Vec<f32>, Vec<f32>) {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let st = ns + 5;
+        let src: Vec<f32> = (0..(rows + 1) * st).map(|_| rng.random::<f32>()).collect();
+        let mut g = || -> Vec<f32> { (0..rows * ns).map(|_| rng.random::<f32>() - 0.5).collect() };
+        let (gx, gy) = (g(), g());
+        (src, st, gx, gy)
+    }
+
+    #[test]
+    fn window_kernels_match_the_bilinear_reference_and_each_other() {
+        // The register kernels for each width and the general one give bit-identical sums;
+        // both agree with bilinear interpolation in f64 to f32 rounding.
+        for (c, seed) in [(1usize, 1u64), (2, 2), (3, 3), (4, 4)] {
+            let ns = c * LANES;
+            let rows = 9;
+            let (src, st, gx, gy) = kernel_data(ns, rows, seed);
+            for frac in [[0.0f32, 0.0], [0.37, 0.81], [0.999, 0.001], [0.5, 0.5]] {
+                let r = 2..rows;
+                let fast = match c {
+                    1 => window_sums::<1>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    2 => window_sums::<2>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    3 => window_sums::<3>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                    _ => window_sums::<4>(&src[2 * st..], st, frac, r.clone(), &gx, &gy),
+                };
+                let mut work = vec![0.0; 4 * ns];
+                let any =
+                    window_sums_any(&src[2 * st..], st, frac, r.clone(), &gx, &gy, ns, &mut work);
+                assert_eq!(fast, any, "width {ns}");
+                let [ax, ay] = frac.map(f64::from);
+                let (mut rx, mut ry, mut scale) = (0.0f64, 0.0f64, 0.0f64);
+                for j in r {
+                    for k in 0..ns {
+                        let v = |jj: usize, kk: usize| f64::from(src[jj * st + kk]);
+                        let i = (1.0 - ay) * ((1.0 - ax) * v(j, k) + ax * v(j, k + 1))
+                            + ay * ((1.0 - ax) * v(j + 1, k) + ax * v(j + 1, k + 1));
+                        let (x, y) = (f64::from(gx[j * ns + k]), f64::from(gy[j * ns + k]));
+                        rx += x * i;
+                        ry += y * i;
+                        scale += (x.abs() + y.abs()) * i;
+                    }
+                }
+                let tol = 1e-6 * scale;
+                assert!(
+                    (f64::from(fast.0) - rx).abs() < tol,
+                    "{ns} {frac:?}: {} vs {rx}",
+                    fast.0
+                );
+                assert!(
+                    (f64::from(fast.1) - ry).abs() < tol,
+                    "{ns} {frac:?}: {} vs {ry}",
+                    fast.1
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn dispatched_and_baseline_code_agree_bit_for_bit() {
+        // `track` runs the points with the best instruction set of this CPU (AVX2 where
+        // present); the same kernel run directly is compiled for the baseline. No sum is
+        // reordered and nothing is fused, so the results are the same to the bit.
+        let (w, h) = (160, 120);
+        let (i0, i1) = noise_pair(w, h, [[1.01, -0.02], [0.02, 1.01]], [2.2, -1.6]);
+        let (p0, p1) = (Pyramid::new(&i0, 4, 8), Pyramid::new(&i1, 4, 8));
+        let mut pts = grid_points(w, h, 3.0, 13.0);
+        pts.extend([[1.2, 60.0], [158.4, 3.3], [80.0, 118.7]]);
+        for gain_bias in [false, true] {
+            let opts = KltOptions {
+                gain_bias,
+                max_fb_error: None,
+                ..KltOptions::default()
+            };
+            let res = track(&p0, &p1, &pts, &opts).unwrap();
+            let fwd = Tracker {
+                from: &p0,
+                to: &p1,
+                levels: 4,
+                opts: &opts,
+            };
+            let mut buf = Scratch::new(opts.window as usize);
+            for (p, r) in pts.iter().zip(&res) {
+                let direct = PointJob {
+                    fwd: &fwd,
+                    bwd: None,
+                    p: *p,
+                    buf: &mut buf,
+                }
+                .run();
+                assert_eq!(&direct, r, "{p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn windows_leaving_the_next_image_count_only_the_pixels_inside() {
+        // Points near the right and bottom borders move outwards: part of their windows falls
+        // outside the next image, where the replicated border is not the moved texture. Only
+        // the pixels inside both images count, so the estimate stays as good as inside (to
+        // the stopping rule's 0.01 px steps; the replicated samples used to cost tenths).
+        let shift = [3.4, 2.3];
+        let (w, h) = (160, 120);
+        let p0 = Pyramid::new(&render(w, h, [0.0, 0.0]), 4, 8);
+        let p1 = Pyramid::new(&render(w, h, shift), 4, 8);
+        let mut pts = Vec::new();
+        for k in 0..8 {
+            let u = 12.3 + 17.1 * f64::from(k);
+            pts.extend([[u, 113.6], [154.7, u * 0.75 + 3.0], [150.2, u * 0.7 + 5.0]]);
+        }
+        pts.push([154.9, 114.8]);
+        for gain_bias in [false, true] {
+            let opts = KltOptions {
+                gain_bias,
+                ..KltOptions::default()
+            };
+            let res = track(&p0, &p1, &pts, &opts).unwrap();
+            for (p, r) in pts.iter().zip(&res) {
+                assert!(r.is_tracked(), "gain {gain_bias} {p:?}: {r:?}");
+                let epe = (r.point[0] - p[0] - shift[0]).hypot(r.point[1] - p[1] - shift[1]);
+                assert!(epe < 0.04, "gain {gain_bias} {p:?}: epe {epe}");
+            }
+        }
+        // A window that would keep too few pixels inside the next image is lost, not guessed.
+        let far = Pyramid::new(&render(w, h, [30.0, 0.0]), 4, 8);
+        let r = track(&p0, &far, &[[155.0, 60.0]], &KltOptions::default()).unwrap();
+        assert_eq!(
+            r[0].status,
+            TrackStatus::Lost(LostReason::OutOfImage),
+            "{r:?}"
         );
     }
 }
