@@ -165,6 +165,9 @@ pub struct DisparityMap {
     pub confidence: GrayF32,
     /// Status of each pixel.
     pub status: Image<PixelStatus>,
+    /// Fraction of the `width × height × max_disparity` cost volume searched (below 1 with
+    /// [`SgmOptions::coarse_row_limits`]).
+    pub searched_fraction: f64,
 }
 
 impl DisparityMap {
@@ -307,6 +310,8 @@ impl SgmMatcher {
         let mut out = Raw::new(n);
         self.sum_down.resize(vol, 0);
         if rayon::current_num_threads() > 1 {
+            // The two sweeps side by side, each computing its costs (measured faster than
+            // one shared cost volume: less memory traffic).
             self.sum_up.resize(vol, 0);
             let (down, up) = (&mut self.sum_down, &mut self.sum_up);
             rayon::join(
@@ -338,7 +343,10 @@ impl SgmMatcher {
                 Costs::Reuse(cost),
             ));
         }
-        Ok(post_process(out, w, h, opts))
+        let mut map = post_process(out, w, h, opts);
+        map.searched_fraction =
+            ctx.layout.lim.iter().sum::<usize>() as f64 / (h * opts.max_disparity) as f64;
+        Ok(map)
     }
 }
 
@@ -637,11 +645,11 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         PathRow::new(w, dp),
     ];
     let mut first = PathRow::new(w, dp); // zeros: the (missing) row before the first
+    let mut cbuf = vec![0u8; dp];
     let mut hprev = vec![0i16; s];
     let mut hcur = vec![0i16; s];
     hcur[0] = BIG;
     hcur[dp + 1] = BIG;
-    let mut cbuf = vec![0u8; dp];
     let mut total = vec![0u16; dp];
     let mut rkey = vec![u32::MAX; w];
     let xstep: isize = if down { 1 } else { -1 };
@@ -889,6 +897,7 @@ fn post_process(raw: Raw, w: usize, h: usize, opts: &SgmOptions) -> DisparityMap
         sigma: img(sigma),
         confidence: img(conf),
         status: Image::from_vec(wu, hu, status).expect("size checked"),
+        searched_fraction: 1.0,
     }
 }
 
@@ -1310,6 +1319,7 @@ mod tests {
             m.disparity.data().iter().map(|v| v.to_bits()).collect()
         };
         assert_eq!(bits(&a), bits(&b));
+        assert!(a.searched_fraction < 0.6 && full.searched_fraction == 1.0);
         // Away from the borders the limited map agrees with the full one and the truth.
         let (mut n, mut agree, mut good) = (0, 0, 0);
         for y in 4..h as usize - 4 {

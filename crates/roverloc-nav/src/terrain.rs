@@ -225,6 +225,8 @@ pub struct PairTerrain {
     pub baseline_m: f64,
     /// Disparities searched.
     pub max_disparity: usize,
+    /// Fraction of the `max_disparity` search done (the rest cut by the row limits).
+    pub searched_fraction: f64,
     /// Fraction of the rectified left pixels with a valid disparity.
     pub density: f64,
     /// Points kept (inside the range and the grid's square).
@@ -497,6 +499,7 @@ pub fn station_cloud(
             name: name.clone(),
             baseline_m: rect.baseline,
             max_disparity: nd,
+            searched_fraction: 1.0,
             density: 0.0,
             points: 0,
             time_rectify_s,
@@ -522,6 +525,7 @@ pub fn station_cloud(
             }
         };
         pt.time_sgm_s = t2.elapsed().as_secs_f64();
+        pt.searched_fraction = map.searched_fraction;
         let valid = map
             .status
             .data()

@@ -25,6 +25,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use roverloc_data::{find_dataset_root, load_station_dir};
+use roverloc_image::sgm::SgmOptions;
 use roverloc_nav::pipeline::process_station;
 use roverloc_nav::terrain::{
     BandError, DEFAULT_BANDS, StationTerrain, TerrainOptions, station_terrain, terrain_errors,
@@ -99,6 +100,9 @@ pub struct TerrainArgs {
     /// Use only these pairs (comma-separated: navcam-0, navcam-1, …, hazcam).
     #[arg(long, value_delimiter = ',')]
     pairs: Option<Vec<String>>,
+    /// Search every row over the whole disparity range (no half-resolution row limits).
+    #[arg(long)]
+    full_range: bool,
     #[command(flatten)]
     pipeline: PipelineArgs,
     /// Print the summary as one JSON object on stdout.
@@ -344,6 +348,10 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
             method,
             fill_radius_cells: args.fill_radius_cells,
             ..GridOptions::default()
+        },
+        sgm: SgmOptions {
+            coarse_row_limits: !args.full_range,
+            ..TerrainOptions::default().sgm
         },
         ..TerrainOptions::default()
     };
