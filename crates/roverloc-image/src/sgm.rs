@@ -33,6 +33,19 @@
 //! 5. Speckle removal ([`crate::speckle`]) and, optionally, hole filling
 //!    ([`crate::hole_filling`]).
 //!
+//! Row limits ([`SgmOptions::coarse_row_limits`], off by default): a camera looking down
+//! at terrain sees near ground, and so large disparities, only in its lower rows. A first
+//! pass at half resolution (binomial [`pyr_down`], half the range, no hole filling) gives
+//! each row `y` the limit `D_y = 2 · max d` over coarse rows `y/2 − 1 … y/2 + 1`, plus
+//! 8 px of margin (`max_disparity` where one of those rows has no valid disparity at all);
+//! the full pass then searches `d < D_y`. Its cost and sum volumes are stored row by row
+//! with `D_y` rounded up to 16 lanes, and a path arriving from a row with fewer lanes reads
+//! sentinels beyond them. Costs about 1/8 of a full pass; on the simulated 1024-px Navcam
+//! pairs (320 disparities) the search shrinks to 38–45 % and SGM takes 0.6× the time,
+//! with the same DEM errors. A near object that the coarse pass misses altogether (thin,
+//! or lost to its uniqueness and left–right tests in every coarse row around it) is cut
+//! off; on benchmark scenes whose rows span the whole range it gains nothing.
+//!
 //! Standard deviation: near its minimum the aggregated cost is modelled as a negative
 //! log-likelihood `S(d) ≈ S(d̂) + (d − d̂)² / (2 λ σ²)`, so `σ = sqrt(λ / a)` with `a` the
 //! parabola's second difference and `λ` ([`SgmOptions::sigma_scale`]) a calibration
