@@ -198,6 +198,50 @@ pub fn point_covariances<M: CameraModel>(
         .collect())
 }
 
+/// Joint covariance of all variable pose blocks (their cross-covariances included), with the
+/// variance factor of [`covariance`]: `σ̂0² (S⁻¹)` restricted to the poses' 6-dof rows and
+/// columns, in the right tangent `[ρ; φ]` of each `T_ref_world`. Returns the offset of each
+/// pose block in the matrix (`None` for constant blocks) and the `6k × 6k` matrix.
+///
+/// # Errors
+/// See [`CovarianceError`].
+pub fn joint_pose_covariance<M: CameraModel>(
+    problem: &Problem<M>,
+    options: &CovarianceOptions,
+) -> Result<(Vec<Option<usize>>, DMatrix<f64>), CovarianceError> {
+    let AtSolution {
+        layout,
+        variance_factor,
+        factor,
+        ..
+    } = at_solution(problem, options)?;
+    let nc = layout.n_cam_scalar;
+    let vars: Vec<usize> = layout.pose_var.iter().filter_map(|&v| opt(v)).collect();
+    let mut offsets = Vec::with_capacity(layout.pose_var.len());
+    let mut k = 0;
+    for &v in &layout.pose_var {
+        offsets.push(opt(v).map(|_| {
+            k += 1;
+            6 * (k - 1)
+        }));
+    }
+    let n = 6 * vars.len();
+    let mut rhs = Mat::<f64>::zeros(nc, n);
+    for (a, &v) in vars.iter().enumerate() {
+        for i in 0..6 {
+            rhs[(layout.var_offset[v] + i, 6 * a + i)] = 1.0;
+        }
+    }
+    factor.solve_in_place(&mut rhs);
+    let row = |a: usize, i: usize| layout.var_offset[vars[a]] + i;
+    let mut c = DMatrix::from_fn(n, n, |r, q| rhs[(row(r / 6, r % 6), q)] * variance_factor);
+    c = 0.5 * (&c + c.transpose());
+    if !c.iter().all(|v| v.is_finite()) {
+        return Err(CovarianceError::Singular);
+    }
+    Ok((offsets, c))
+}
+
 /// Marginal covariances of the pose and intrinsics blocks at the problem's current parameters
 /// (normally the solution of [`crate::solve`]).
 ///

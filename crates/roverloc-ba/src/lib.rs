@@ -74,7 +74,8 @@ mod tests;
 
 pub use cholesky::LinearSolver;
 pub use covariance::{
-    CovarianceError, CovarianceOptions, Precision, covariance, point_covariances,
+    CovarianceError, CovarianceOptions, Precision, covariance, joint_pose_covariance,
+    point_covariances,
 };
 pub use lm::{IterationSummary, SolveError, SolverOptions, Summary, Termination, solve};
 pub use loss::Loss;

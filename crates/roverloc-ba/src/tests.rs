@@ -328,6 +328,31 @@ fn camera_covariance_matches_inverse_of_dense_normal_matrix() {
         let rel = (c - &reference).norm() / reference.norm();
         assert!(rel < 1e-6, "point {i}: relative difference {rel:e}");
     }
+    // The joint pose covariance holds the same marginals and the cross blocks of N⁻¹.
+    let (offsets, joint) = crate::joint_pose_covariance(
+        &p,
+        &CovarianceOptions {
+            scale_by_variance_factor: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for (i, oi) in offsets.iter().enumerate() {
+        for (k, ok) in offsets.iter().enumerate() {
+            let (Some(oi), Some(ok)) = (oi, ok) else {
+                assert!(prec.poses[i].is_none() || prec.poses[k].is_none());
+                continue;
+            };
+            let (ri, rk) = (
+                layout.var_offset[layout.pose_var[i] as usize],
+                layout.var_offset[layout.pose_var[k] as usize],
+            );
+            let reference = Ninv.view((ri, rk), (6, 6)).into_owned();
+            let got = joint.view((*oi, *ok), (6, 6)).into_owned();
+            let rel = (got - &reference).norm() / Ninv.view((ri, ri), (6, 6)).norm();
+            assert!(rel < 1e-6, "poses {i}, {k}: relative difference {rel:e}");
+        }
+    }
     // σ̂0² is 2F/(m − n).
     let scaled = covariance(&p, &CovarianceOptions::default()).unwrap();
     assert!(scaled.redundancy > 0);
