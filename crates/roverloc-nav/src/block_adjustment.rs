@@ -202,6 +202,13 @@ pub struct Adjustment {
     /// Covariance of each image's pose block under the proposed method (right tangent of
     /// `T_cam_rover`).
     pub pose_covariance: Vec<Option<Matrix6<f64>>>,
+    /// Joint covariance of all camera-pair pose blocks under the proposed method, cross
+    /// covariances included (`6·blocks` square, block `b` at rows `6b..6b+6`, right tangent of
+    /// its left camera's `T_cam_rover`); `None` when it could not be computed. The tie points
+    /// bind the blocks into one network, so their errors are strongly correlated: a common
+    /// rotation of the whole block is what remains of the joint-angle errors.
+    #[serde(default)]
+    pub block_covariance: Option<nalgebra::DMatrix<f64>>,
 }
 
 impl Adjustment {
@@ -451,8 +458,37 @@ fn residuals_px(p: &Problem<FixedCamera>) -> Vec<f64> {
         .collect()
 }
 
-/// A solved method: its result, the problem at the solution, the pose-block covariances.
-type Solved = (MethodResult, Built, Vec<Option<Matrix6<f64>>>);
+/// A solved method: its result, the problem at the solution, the pose-block covariances and
+/// (when asked for) their joint covariance.
+type Solved = (
+    MethodResult,
+    Built,
+    Vec<Option<Matrix6<f64>>>,
+    Option<nalgebra::DMatrix<f64>>,
+);
+
+/// The joint covariance of all pose blocks (constant blocks: zero rows and columns).
+fn joint_block_covariance(p: &Problem<FixedCamera>) -> Option<nalgebra::DMatrix<f64>> {
+    match roverloc_ba::joint_pose_covariance(p, &CovarianceOptions::default()) {
+        Ok((offsets, c)) => {
+            let n = p.poses.len();
+            let mut out = nalgebra::DMatrix::zeros(6 * n, 6 * n);
+            for (a, oa) in offsets.iter().enumerate() {
+                for (b, ob) in offsets.iter().enumerate() {
+                    if let (Some(oa), Some(ob)) = (oa, ob) {
+                        out.view_mut((6 * a, 6 * b), (6, 6))
+                            .copy_from(&c.view((*oa, *ob), (6, 6)));
+                    }
+                }
+            }
+            Some(out)
+        }
+        Err(e) => {
+            tracing::warn!("no joint pose covariance: {e}");
+            None
+        }
+    }
+}
 
 fn solve_method(
     ties: &StationTies,
@@ -471,6 +507,7 @@ fn solve_method(
         ..SolverOptions::default()
     };
     let free_blocks = b.problem.poses.iter().filter(|p| !p.constant).count();
+    let mut joint = None;
     let (summary_iters, sigma0, cov) = if b.problem.observations.is_empty() || free_blocks == 0 {
         (0, None, vec![None; b.problem.poses.len()])
     } else {
@@ -478,10 +515,13 @@ fn solve_method(
             .map_err(|e| NavError::Problem(e.to_string()))?;
         let (sigma0, cov) = if want_cov {
             match roverloc_ba::covariance(&b.problem, &CovarianceOptions::default()) {
-                Ok(p) => (
-                    Some(opts.pixel_sigma_px * p.variance_factor.sqrt()),
-                    p.poses,
-                ),
+                Ok(p) => {
+                    joint = joint_block_covariance(&b.problem);
+                    (
+                        Some(opts.pixel_sigma_px * p.variance_factor.sqrt()),
+                        p.poses,
+                    )
+                }
                 Err(e) => {
                     tracing::warn!("{}: no covariance: {e}", method.key());
                     (None, vec![None; b.problem.poses.len()])
@@ -526,7 +566,7 @@ fn solve_method(
         iterations: summary_iters,
         time_s: t0.elapsed().as_secs_f64(),
     };
-    Ok((result, b, cov))
+    Ok((result, b, cov, joint))
 }
 
 /// Runs Classical-TR, BA+Geometry and the proposed method on the tie points of a station
@@ -606,7 +646,7 @@ pub fn adjust_station(
         drop_hazcam(&mut used);
     }
     let time_robust = t0.elapsed().as_secs_f64();
-    let (mut proposed, built, cov) = solve_method(
+    let (mut proposed, built, cov, block_covariance) = solve_method(
         ties,
         &used,
         station,
@@ -683,6 +723,7 @@ pub fn adjust_station(
         hazcam_used: use_hazcam,
         T_rover_cam,
         pose_covariance,
+        block_covariance,
     })
 }
 

@@ -13,11 +13,12 @@ use crate::NavError;
 use crate::block_adjustment::{
     AdjustMethod, AdjustOptions, Adjustment, adjust_station, pose_errors,
 };
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
+use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, Vector3};
 use roverloc_geom::lie::Se3;
 
 use crate::station_localization::{
-    LocalizeOptions, StationLocalization, StationPoint, chain, localize, station_points,
+    LocalizeOptions, Side, StationLocalization, StationPoint, localize_stations, pose_nees,
+    station_points,
 };
 use crate::station_ties::{StationTies, TieOptions, station_tie_points};
 
@@ -66,6 +67,9 @@ pub trait LocalizationInput {
     fn frame_rotation_covariance(&self) -> Matrix3<f64>;
     /// [`StationResult::frame_pivot_rover`].
     fn frame_pivot_rover(&self) -> Vector3<f64>;
+    /// The joint covariance of the station's camera-pair pose blocks
+    /// ([`Adjustment::block_covariance`]).
+    fn block_covariance(&self) -> Option<&DMatrix<f64>>;
 }
 
 impl LocalizationInput for StationResult {
@@ -77,6 +81,9 @@ impl LocalizationInput for StationResult {
     }
     fn frame_pivot_rover(&self) -> Vector3<f64> {
         self.frame_pivot_rover
+    }
+    fn block_covariance(&self) -> Option<&DMatrix<f64>> {
+        self.adjustment.block_covariance.as_ref()
     }
 }
 
@@ -93,6 +100,9 @@ pub struct MethodErrors {
     pub mean_position_error_m: f64,
     /// Mean angle error, radians.
     pub mean_angle_error_rad: f64,
+    /// Normalised error squared `ξᵀ Σ⁻¹ ξ`, `ξ = log(T_est⁻¹ T_true)`, of each pair with a
+    /// covariance (χ²₆ for a consistent estimate: mean 6, 95 % below 12.59).
+    pub pose_nees: Vec<f64>,
 }
 
 /// Processes one station (module doc).
@@ -188,12 +198,18 @@ pub fn evaluate(adj: &Adjustment, truth: &StationTruth) -> Vec<MethodErrors> {
     .into_iter()
     .filter_map(|m| adj.method(m))
     .map(|r| {
-        let (mut d, mut a) = (vec![], vec![]);
+        let (mut d, mut a, mut nees) = (vec![], vec![], vec![]);
         for p in &r.pairs {
             if let Some(t) = truth.T_rover_navcam_l(p.index) {
                 let (e, g) = pose_errors(&p.T_rover_navcam_l, &t);
                 d.push(e);
                 a.push(g);
+                if let Some(x) = p
+                    .covariance
+                    .and_then(|c| pose_nees(&p.T_rover_navcam_l, &c, &t))
+                {
+                    nees.push(x);
+                }
             }
         }
         let mean = |v: &[f64]| {
@@ -209,6 +225,7 @@ pub fn evaluate(adj: &Adjustment, truth: &StationTruth) -> Vec<MethodErrors> {
             mean_angle_error_rad: mean(&a),
             position_error_m: d,
             angle_error_rad: a,
+            pose_nees: nees,
         }
     })
     .collect()
@@ -217,20 +234,107 @@ pub fn evaluate(adj: &Adjustment, truth: &StationTruth) -> Vec<MethodErrors> {
 /// The part of a leg's covariance from the common rotation errors of the two stations' Navcam
 /// blocks: a rotation δ of A's block about its pivot `m_A` moves `T_A_B` by the left
 /// perturbation `[m_A × δ; δ]`, i.e. by `Ad(T⁻¹)[[m_A]×; I] δ` in its right tangent; one of B's
-/// block by the right perturbation `−[[m_B]×; I] δ`.
+/// block by the right perturbation `−[[m_B]×; I] δ`. An approximation for stations without
+/// the joint block covariance ([`LocalizationInput::block_covariance`]), which
+/// [`localize_traverse`] uses instead when both stations have it.
 pub fn frame_covariance<R: LocalizationInput>(T_A_B: &Se3, a: &R, b: &R) -> Matrix6<f64> {
-    let lever = |m: &Vector3<f64>| {
-        let mut j = SMatrix::<f64, 6, 3>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.cross_matrix());
-        j.fixed_view_mut::<3, 3>(3, 0)
-            .copy_from(&Matrix3::identity());
-        j
+    frame_covariance_of(T_A_B, a, true) + frame_covariance_of(T_A_B, b, false)
+}
+
+/// One side of [`frame_covariance`]: station `r` as A (`as_a`) or as B.
+fn frame_covariance_of<R: LocalizationInput>(T_A_B: &Se3, r: &R, as_a: bool) -> Matrix6<f64> {
+    let mut j = SMatrix::<f64, 6, 3>::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&r.frame_pivot_rover().cross_matrix());
+    j.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&Matrix3::identity());
+    let j = if as_a {
+        T_A_B.inverse().adjoint() * j
+    } else {
+        -j
     };
-    let ja = T_A_B.inverse().adjoint() * lever(&a.frame_pivot_rover());
-    let jb = -lever(&b.frame_pivot_rover());
-    let m = ja * a.frame_rotation_covariance() * ja.transpose()
-        + jb * b.frame_rotation_covariance() * jb.transpose();
+    let m = j * r.frame_rotation_covariance() * j.transpose();
     0.5 * (m + m.transpose())
+}
+
+/// Why a leg does not use its image-based solution.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum LegFallback {
+    /// No solution (too few tie points, solver failure).
+    NoSolution {
+        /// The error.
+        error: String,
+    },
+    /// The solution disagrees with the telemetered relative pose beyond the gate
+    /// ([`LocalizeOptions::telemetry_gate_chi2`]), also after a telemetry-guided retry.
+    TelemetryMismatch {
+        /// Squared Mahalanobis distance of the rejected solution from the telemetry.
+        mahalanobis2: f64,
+        /// The gate.
+        threshold: f64,
+        /// Position difference, metres.
+        position_difference_m: f64,
+        /// Rotation difference, degrees.
+        rotation_difference_deg: f64,
+    },
+}
+
+impl std::fmt::Display for LegFallback {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LegFallback::NoSolution { error } => write!(f, "{error}"),
+            LegFallback::TelemetryMismatch {
+                mahalanobis2,
+                threshold,
+                position_difference_m,
+                rotation_difference_deg,
+            } => write!(
+                f,
+                "the image solution is {position_difference_m:.3} m / {rotation_difference_deg:.2}° from the telemetry (Mahalanobis² {mahalanobis2:.1} > {threshold:.1})"
+            ),
+        }
+    }
+}
+
+/// The check of a leg's image solution against the telemetered relative pose.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TelemetryCheck {
+    /// Squared Mahalanobis distance `ξᵀ (Σ_leg + Σ_tel)⁻¹ ξ`, `ξ = log(T_tel⁻¹ T_est)`.
+    pub mahalanobis2: f64,
+    /// Position difference, metres.
+    pub position_difference_m: f64,
+    /// Rotation difference, degrees.
+    pub rotation_difference_deg: f64,
+    /// Whether it passed the gate.
+    pub passed: bool,
+    /// Whether the solution kept is that of the telemetry-guided retry.
+    pub retried: bool,
+}
+
+/// Checks `T_est` (covariance `cov`) against the telemetered `T_tel` (covariance `cov_tel`).
+pub fn telemetry_check(
+    T_est: &Se3,
+    cov: &Matrix6<f64>,
+    T_tel: &Se3,
+    cov_tel: &Matrix6<f64>,
+    gate: f64,
+) -> TelemetryCheck {
+    // First order: ξ = log(T_tel⁻¹ T_est) has covariance Σ_est + Σ_tel for a small ξ.
+    let xi = T_est.minus(T_tel);
+    let c = cov + cov_tel;
+    let d2 = c
+        .try_inverse()
+        .map_or(f64::INFINITY, |ci| (xi.transpose() * ci * xi)[(0, 0)]);
+    TelemetryCheck {
+        mahalanobis2: d2,
+        position_difference_m: (T_est.translation - T_tel.translation).norm(),
+        rotation_difference_deg: (T_est.rotation * T_tel.rotation.inverse())
+            .angle()
+            .to_degrees(),
+        passed: d2 <= gate,
+        retried: false,
+    }
 }
 
 /// One leg of a traverse.
@@ -240,12 +344,24 @@ pub struct Leg {
     pub stations: (usize, usize),
     /// `T_rover(A)_rover(B)` used in the WTLS chain.
     pub T_A_B: Se3,
-    /// Its covariance (right tangent).
+    /// Its covariance (right tangent), marginal.
     pub covariance: Matrix6<f64>,
-    /// `T_A_B` by Umeyama (the telemetry's when the leg failed).
+    /// `T_A_B` by Umeyama (the telemetry's when the leg fell back).
     pub T_A_B_umeyama: Se3,
-    /// The localization, or why it failed (the leg then uses the telemetry).
+    /// The localization (the one kept, or the rejected one when the leg fell back), or the
+    /// error.
     pub localization: Result<StationLocalization, String>,
+    /// Its check against the telemetry (`None` without a solution).
+    pub telemetry_check: Option<TelemetryCheck>,
+    /// Why the leg uses the telemetry (`None`: it uses the image solution).
+    pub fallback: Option<LegFallback>,
+}
+
+impl Leg {
+    /// Whether the leg uses its image-based solution.
+    pub fn uses_images(&self) -> bool {
+        self.fallback.is_none()
+    }
 }
 
 /// A localized traverse.
@@ -263,10 +379,52 @@ pub struct TraverseLocalization {
     pub warnings: Vec<String>,
 }
 
+/// One leg's image solution: localization at the telemetered prior (or none), its leg
+/// covariance (with the frame approximation for stations without block covariance).
+fn solve_leg<R: LocalizationInput>(
+    ra: &R,
+    rb: &R,
+    lopts: &LocalizeOptions,
+) -> Result<(StationLocalization, Matrix6<f64>), String> {
+    let (ca, cb) = (ra.block_covariance(), rb.block_covariance());
+    let side_a = Side {
+        points: ra.station_points(),
+        block_covariance: ca,
+        viewpoint_rover: ra.frame_pivot_rover(),
+    };
+    let side_b = Side {
+        points: rb.station_points(),
+        block_covariance: cb,
+        viewpoint_rover: rb.frame_pivot_rover(),
+    };
+    let l = localize_stations(&side_a, &side_b, lopts).map_err(|e| e.to_string())?;
+    let mut C = l.covariance;
+    if ca.is_none() {
+        C += frame_covariance_of(&l.T_A_B, ra, true);
+    }
+    if cb.is_none() {
+        C += frame_covariance_of(&l.T_A_B, rb, false);
+    }
+    Ok((l, C))
+}
+
 /// Localizes consecutive stations and chains them from `T_world_first` (the first station's
 /// pose, with zero covariance). With `opts.prior_T_A_B` set (to any value), every leg is
-/// guided by the telemetered relative pose of its two stations. A leg without a solution falls back to the telemetry's
-/// relative pose with a loose covariance (σ 10 % of the distance + 5 cm, 1°) and a warning.
+/// guided by the telemetered relative pose of its two stations.
+///
+/// Every image solution is checked against the telemetered relative pose
+/// ([`telemetry_check`], covariance [`LocalizeOptions::telemetry`], gate
+/// [`LocalizeOptions::telemetry_gate_chi2`]). A leg that fails the check is solved again with
+/// telemetry-guided matches only (the usual cause is a wrong RANSAC consensus among global
+/// matches, e.g. across a long leg bridging a failed station); if that fails too, or there
+/// is no solution at all, the leg falls back to the telemetry's relative pose with its stated
+/// covariance, a warning and a typed [`LegFallback`].
+///
+/// Chaining keeps the correlation between consecutive legs: station k's block pose errors
+/// `δ_k` enter the leg into k (as B) and the leg out of k (as A), so the chain carries the
+/// cross covariance `X_k = Cov(ξ_k, δ_k)`: `Σ_{k+1} = A Σ_k Aᵀ + Σ_leg + A X_k S_Aᵀ +
+/// S_A X_kᵀ Aᵀ`, `X_{k+1} = S_B C_{k+1}` (`A = Ad(T_leg⁻¹)`, `S_A`, `S_B` the leg's
+/// sensitivities to the block errors, `C` the block covariance).
 pub fn localize_traverse<R: LocalizationInput>(
     stations: &[(&Station, &R)],
     T_world_first: Se3,
@@ -279,46 +437,101 @@ pub fn localize_traverse<R: LocalizationInput>(
         T_world_rover_umeyama: vec![T_world_first],
         warnings: vec![],
     };
+    // Cov(ξ_world_k, δ_k) of the current station.
+    let mut X = DMatrix::<f64>::zeros(6, 0);
     for w in stations.windows(2) {
         let ((sa, ra), (sb, rb)) = (w[0], w[1]);
+        let T_tel = sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover;
+        let C_tel = opts.telemetry.covariance(&T_tel);
         let lopts = LocalizeOptions {
-            prior_T_A_B: opts
-                .prior_T_A_B
-                .map(|_| sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover),
+            prior_T_A_B: opts.prior_T_A_B.map(|_| T_tel),
             ..opts.clone()
         };
-        let l =
-            localize(ra.station_points(), rb.station_points(), &lopts).map_err(|e| e.to_string());
-        let (T, C, Tu) = match &l {
-            Ok(x) => (
-                x.T_A_B,
-                x.covariance + frame_covariance(&x.T_A_B, ra, rb),
-                x.T_A_B_umeyama,
-            ),
-            Err(e) => {
+        let first = solve_leg(ra, rb, &lopts);
+        let check = |x: &(StationLocalization, Matrix6<f64>)| {
+            telemetry_check(&x.0.T_A_B, &x.1, &T_tel, &C_tel, opts.telemetry_gate_chi2)
+        };
+        let mut chosen: Result<(StationLocalization, Matrix6<f64>), String> = first;
+        let mut tcheck = chosen.as_ref().ok().map(check);
+        if let Some(c) = tcheck.filter(|c| !c.passed) {
+            let msg = format!(
+                "stations {} → {}: the image solution is {:.3} m / {:.2}° from the telemetry (Mahalanobis² {:.1} > {:.1}); retrying with telemetry-guided matches",
+                sa.index,
+                sb.index,
+                c.position_difference_m,
+                c.rotation_difference_deg,
+                c.mahalanobis2,
+                opts.telemetry_gate_chi2
+            );
+            tracing::warn!("{msg}");
+            out.warnings.push(msg);
+            let retry_opts = LocalizeOptions {
+                prior_T_A_B: Some(T_tel),
+                guided_only: true,
+                ..opts.clone()
+            };
+            if let Ok(r) = solve_leg(ra, rb, &retry_opts) {
+                let rc = check(&r);
+                if rc.passed {
+                    chosen = Ok(r);
+                    tcheck = Some(TelemetryCheck {
+                        retried: true,
+                        ..rc
+                    });
+                }
+            }
+        }
+        let fallback = match (&chosen, &tcheck) {
+            (Err(e), _) => Some(LegFallback::NoSolution { error: e.clone() }),
+            (Ok(_), Some(c)) if !c.passed => Some(LegFallback::TelemetryMismatch {
+                mahalanobis2: c.mahalanobis2,
+                threshold: opts.telemetry_gate_chi2,
+                position_difference_m: c.position_difference_m,
+                rotation_difference_deg: c.rotation_difference_deg,
+            }),
+            _ => None,
+        };
+        let k = out.T_world_rover.len() - 1;
+        let used = chosen.as_ref().ok().filter(|_| fallback.is_none());
+        let (T, C, Tu, Cn, Xn) = match used {
+            Some((l, C)) => {
+                let to = |m: &Matrix6<f64>| DMatrix::from_fn(6, 6, |i, j| m[(i, j)]);
+                let Ad = to(&l.T_A_B.inverse().adjoint());
+                let mut m = &Ad * to(&out.covariance[k]) * Ad.transpose() + to(C);
+                if X.ncols() > 0 && X.ncols() == l.sensitivity_a.ncols() {
+                    let cross = &Ad * &X * l.sensitivity_a.transpose();
+                    m += &cross + cross.transpose();
+                }
+                let Cn = Matrix6::from_fn(|i, j| 0.5 * (m[(i, j)] + m[(j, i)]));
+                let Xn = match rb.block_covariance() {
+                    Some(Cb) if l.sensitivity_b.ncols() == Cb.nrows() => &l.sensitivity_b * Cb,
+                    _ => DMatrix::zeros(6, 0),
+                };
+                (l.T_A_B, *C, l.T_A_B_umeyama, Cn, Xn)
+            }
+            None => {
+                let why = fallback
+                    .as_ref()
+                    .map_or_else(|| "no solution".to_string(), ToString::to_string);
                 let msg = format!(
-                    "stations {} → {}: {e}; the leg uses the telemetry",
+                    "stations {} → {}: {why}; the leg uses the telemetry",
                     sa.index, sb.index
                 );
                 tracing::warn!("{msg}");
                 out.warnings.push(msg);
-                let T = sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover;
-                let sp = 0.1 * T.translation.norm() + 0.05;
-                let sr = 1f64.to_radians();
-                let C = Matrix6::from_diagonal(&nalgebra::Vector6::new(
-                    sp * sp,
-                    sp * sp,
-                    sp * sp,
-                    sr * sr,
-                    sr * sr,
-                    sr * sr,
-                ));
-                (T, C, T)
+                let A = T_tel.inverse().adjoint();
+                let m = A * out.covariance[k] * A.transpose() + C_tel;
+                (
+                    T_tel,
+                    C_tel,
+                    T_tel,
+                    0.5 * (m + m.transpose()),
+                    DMatrix::zeros(6, 0),
+                )
             }
         };
-        let k = out.T_world_rover.len() - 1;
-        let (Tn, Cn) = chain(&out.T_world_rover[k], &out.covariance[k], &T, &C);
-        out.T_world_rover.push(Tn);
+        X = Xn;
+        out.T_world_rover.push(out.T_world_rover[k] * T);
         out.covariance.push(Cn);
         let Tu_n = out.T_world_rover_umeyama[k] * Tu;
         out.T_world_rover_umeyama.push(Tu_n);
@@ -327,8 +540,159 @@ pub fn localize_traverse<R: LocalizationInput>(
             T_A_B: T,
             covariance: C,
             T_A_B_umeyama: Tu,
-            localization: l,
+            localization: chosen.map(|x| x.0),
+            telemetry_check: tcheck,
+            fallback,
         });
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+    use rand_distr::{Distribution, Normal};
+    use roverloc_data::Telemetry;
+    use roverloc_geom::lie::So3;
+
+    struct Input {
+        points: Vec<StationPoint>,
+    }
+
+    impl LocalizationInput for Input {
+        fn station_points(&self) -> &[StationPoint] {
+            &self.points
+        }
+        fn frame_rotation_covariance(&self) -> Matrix3<f64> {
+            Matrix3::zeros()
+        }
+        fn frame_pivot_rover(&self) -> Vector3<f64> {
+            Vector3::zeros()
+        }
+        fn block_covariance(&self) -> Option<&DMatrix<f64>> {
+            None
+        }
+    }
+
+    fn station(index: usize, T_world_rover: Se3) -> Station {
+        Station {
+            dir: ".".into(),
+            file: "station.toml".into(),
+            index,
+            time_s: index as f64,
+            telemetry: Telemetry {
+                imu_ypr_rad: [0.0; 3],
+                odometry_position_m: T_world_rover.translation,
+                odometer_distance_m: 3.0,
+                T_world_rover,
+            },
+            navcam_pairs: vec![],
+            hazcam_pair: None,
+        }
+    }
+
+    fn descriptor(i: usize) -> roverloc_image::sift::Descriptor {
+        let mut d = [0.0f32; 128];
+        for (k, v) in d.iter_mut().enumerate() {
+            *v = ((i * 131 + k * 7) % 97) as f32;
+        }
+        d
+    }
+
+    fn point(p: Vector3<f64>, i: usize, sigma: f64) -> StationPoint {
+        StationPoint {
+            p_rover: p,
+            cov_rover: Matrix3::identity() * sigma * sigma,
+            cov_pixel_rover: Matrix3::identity() * sigma * sigma,
+            pose_shares: vec![],
+            descriptor: descriptor(i),
+        }
+    }
+
+    /// Station A's points and B's: `n_true` points at the true relative pose and `n_ghost`
+    /// (a repeated texture) whose descriptors match a geometry `T_ghost` instead.
+    fn scene(n_true: usize, n_ghost: usize, T_true: &Se3, T_ghost: &Se3) -> (Input, Input) {
+        let mut rng = StdRng::seed_from_u64(7);
+        let noise = Normal::new(0.0, 0.002).unwrap();
+        let (mut a, mut b) = (vec![], vec![]);
+        for i in 0..n_true + n_ghost {
+            let x = Vector3::new(
+                4.0 + (i % 7) as f64 * 0.9,
+                -4.0 + (i % 11) as f64 * 0.8,
+                0.4 + 0.3 * ((i * 5) % 3) as f64,
+            );
+            let T = if i < n_true { T_true } else { T_ghost };
+            let j = Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), 0.0);
+            a.push(point(x + j, i, 0.003));
+            b.push(point(T.inverse().transform_point(&x), i, 0.003));
+        }
+        (Input { points: a }, Input { points: b })
+    }
+
+    #[test]
+    fn a_solution_far_from_the_telemetry_is_retried_guided_then_falls_back() {
+        let T_true = Se3::new(
+            So3::exp(&Vector3::new(0.0, 0.0, 0.05)),
+            Vector3::new(3.0, 0.2, 0.0),
+        );
+        let T_ghost = Se3::new(
+            So3::exp(&Vector3::new(0.0, 0.0, 0.15)),
+            Vector3::new(3.8, -0.6, 0.0),
+        );
+        let sa = station(0, Se3::identity());
+        // Telemetry close to the truth (3 cm, 0.3°).
+        let T_tel = T_true
+            * Se3::new(
+                So3::exp(&Vector3::new(0.0, 0.0, 0.005)),
+                Vector3::new(0.03, 0.0, 0.0),
+            );
+        let sb = station(1, T_tel);
+        let opts = LocalizeOptions::default(); // global matching, no prior
+        // The ghost texture outnumbers the true matches: global RANSAC picks it, the check
+        // rejects it, the telemetry-guided retry finds the true pose.
+        let (a, b) = scene(20, 40, &T_true, &T_ghost);
+        let t = localize_traverse(&[(&sa, &a), (&sb, &b)], Se3::identity(), &opts);
+        let leg = &t.legs[0];
+        let c = leg.telemetry_check.unwrap();
+        assert!(leg.uses_images(), "{:?}", leg.fallback);
+        assert!(c.retried && c.passed, "{c:?}");
+        assert!((leg.T_A_B.translation - T_true.translation).norm() < 0.02);
+        assert!(t.warnings.iter().any(|w| w.contains("retrying")));
+        // Ghosts alone: no consistent guided solution either → telemetry, typed reason.
+        let (a, b) = scene(0, 40, &T_true, &T_ghost);
+        let t = localize_traverse(&[(&sa, &a), (&sb, &b)], Se3::identity(), &opts);
+        let leg = &t.legs[0];
+        assert!(!leg.uses_images());
+        assert!(
+            matches!(leg.fallback, Some(LegFallback::TelemetryMismatch { mahalanobis2, threshold, .. }) if mahalanobis2 > threshold),
+            "{:?}",
+            leg.fallback
+        );
+        assert_eq!(leg.T_A_B, T_tel);
+        assert_eq!(leg.covariance, opts.telemetry.covariance(&T_tel));
+        // A correct solution passes unchanged.
+        let (a, b) = scene(40, 0, &T_true, &T_ghost);
+        let t = localize_traverse(&[(&sa, &a), (&sb, &b)], Se3::identity(), &opts);
+        let c = t.legs[0].telemetry_check.unwrap();
+        assert!(c.passed && !c.retried && t.legs[0].uses_images());
+        assert!(t.warnings.is_empty(), "{:?}", t.warnings);
+    }
+
+    #[test]
+    fn no_solution_falls_back_to_the_telemetry_with_its_covariance() {
+        let sa = station(0, Se3::identity());
+        let sb = station(1, Se3::new(So3::identity(), Vector3::new(3.0, 0.0, 0.0)));
+        let (a, b) = (Input { points: vec![] }, Input { points: vec![] });
+        let opts = LocalizeOptions::default();
+        let t = localize_traverse(&[(&sa, &a), (&sb, &b)], Se3::identity(), &opts);
+        assert!(matches!(
+            t.legs[0].fallback,
+            Some(LegFallback::NoSolution { .. })
+        ));
+        assert!(t.legs[0].telemetry_check.is_none());
+        let sp = 0.1 * 3.0 + 0.05;
+        assert!((t.covariance[1][(0, 0)] - sp * sp).abs() < 1e-12);
+    }
 }

@@ -32,7 +32,7 @@
 //! the stations. Failure modes: fewer than [`LocalizeOptions::min_inliers`] consistent matches
 //! → [`NavError::TooFewTiePoints`]; solver failures → [`NavError::Similarity`].
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
+use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, Vector3};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use roverloc_geom::lie::{Se3, So3};
@@ -43,18 +43,38 @@ use roverloc_image::sift::Descriptor;
 
 use crate::NavError;
 use crate::block_adjustment::Adjustment;
-use crate::station_ties::{CameraRole, StationTies, intersect};
+use crate::station_ties::{CameraRole, StationSetup, StationTies, intersect_with_shares};
 
 /// A terrain point of one station, in its rover frame.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StationPoint {
     /// Position, metres.
     pub p_rover: Vector3<f64>,
-    /// Covariance, m².
+    /// Marginal covariance, m²: image noise plus the pose errors of the blocks that saw it.
     pub cov_rover: Matrix3<f64>,
+    /// The image-noise part of `cov_rover` alone (independent between points), m².
+    pub cov_pixel_rover: Matrix3<f64>,
+    /// Sensitivity to the pose errors of the camera-pair blocks that saw the point
+    /// ([`crate::station_ties::SharedIntersection::shares`]); shared by all points of a block.
+    #[serde(default)]
+    pub pose_shares: Vec<(usize, Matrix3<f64>)>,
     /// Descriptor (first Navcam-left observation).
     #[serde(with = "crate::station_products::descriptor_serde")]
     pub descriptor: Descriptor,
+}
+
+impl StationPoint {
+    /// The 3×6 Jacobians `K_b = S_b [I, −[p]×]` of the point with respect to the pose error of
+    /// each block that saw it (module doc, step 1).
+    pub fn pose_jacobians(&self) -> impl Iterator<Item = (usize, SMatrix<f64, 3, 6>)> + '_ {
+        let px = self.p_rover.cross_matrix();
+        self.pose_shares.iter().map(move |(b, S)| {
+            let mut k = SMatrix::<f64, 3, 6>::zeros();
+            k.fixed_view_mut::<3, 3>(0, 0).copy_from(S);
+            k.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(S * px)));
+            (*b, k)
+        })
+    }
 }
 
 /// The station points of a station after its adjustment (module doc, step 1). `sigma_px`
@@ -72,20 +92,48 @@ pub fn station_points(ties: &StationTies, adj: &Adjustment, sigma_px: f64) -> Ve
             {
                 return None;
             }
-            let (q, c) = intersect(
-                &ties.setup.images,
-                &adj.T_rover_cam,
-                &p.observations,
-                sigma_px,
-                Some(&adj.pose_covariance),
-            )?;
-            Some(StationPoint {
-                p_rover: q,
-                cov_rover: c,
+            let x =
+                intersect_with_shares(&ties.setup, &adj.T_rover_cam, &p.observations, sigma_px)?;
+            let mut sp = StationPoint {
+                p_rover: x.p_rover,
+                cov_rover: x.cov_pixel,
+                cov_pixel_rover: x.cov_pixel,
+                pose_shares: x.shares,
                 descriptor: d,
-            })
+            };
+            sp.cov_rover += pose_part(&sp, adj, &ties.setup);
+            Some(sp)
         })
         .collect()
+}
+
+/// `Σ_{b,c} K_b C_bc K_cᵀ` of a point from the joint block covariance, or from the per-block
+/// marginals (cross terms left out) when the joint one is missing.
+fn pose_part(p: &StationPoint, adj: &Adjustment, setup: &StationSetup) -> Matrix3<f64> {
+    let ks: Vec<(usize, SMatrix<f64, 3, 6>)> = p.pose_jacobians().collect();
+    let mut c = Matrix3::zeros();
+    match &adj.block_covariance {
+        Some(C) => {
+            for (b, kb) in &ks {
+                for (q, kq) in &ks {
+                    if 6 * b.max(q) + 6 > C.nrows() {
+                        continue;
+                    }
+                    let Cbq: Matrix6<f64> = C.fixed_view::<6, 6>(6 * b, 6 * q).into_owned();
+                    c += kb * Cbq * kq.transpose();
+                }
+            }
+        }
+        None => {
+            for (b, kb) in &ks {
+                let img = (0..setup.images.len()).find(|&i| setup.block_of(i) == *b);
+                if let Some(C) = img.and_then(|i| adj.pose_covariance.get(i).copied().flatten()) {
+                    c += kb * C * kb.transpose();
+                }
+            }
+        }
+    }
+    0.5 * (c + c.transpose())
 }
 
 /// Options of [`localize`].
@@ -107,6 +155,57 @@ pub struct LocalizeOptions {
     pub prior_T_A_B: Option<Se3>,
     /// Search radius of the guided matching, metres.
     pub prior_radius_m: f64,
+    /// With a prior: use the guided matches even when there are few (no fall-back to global
+    /// matching); the retry of a leg that failed the telemetry check.
+    pub guided_only: bool,
+    /// Stated precision of the telemetered relative pose (wheel odometry, IMU) of a leg:
+    /// the covariance of a telemetry fall-back and of the telemetry check.
+    pub telemetry: TelemetryUncertainty,
+    /// Telemetry check: a leg whose pose differs from the telemetered one by more than this
+    /// squared Mahalanobis distance (under the sum of both covariances) is not trusted
+    /// (χ²₆ at 99.9 %: 22.46); `f64::INFINITY` turns the check off.
+    pub telemetry_gate_chi2: f64,
+}
+
+/// Stated 1-σ precision of the telemetered relative pose `T_rover(A)_rover(B)` between two
+/// stations: position `σ = fraction · distance + floor` on each axis, attitude σ about the
+/// rover's x and y (tilt: IMU) and z (heading: gyro / sun sensor).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TelemetryUncertainty {
+    /// Odometry position error per metre driven (slip), dimensionless.
+    pub position_fraction: f64,
+    /// Position error floor, metres.
+    pub position_floor_m: f64,
+    /// Tilt (roll, pitch) error, radians.
+    pub tilt_sigma_rad: f64,
+    /// Heading error, radians.
+    pub heading_sigma_rad: f64,
+}
+
+impl Default for TelemetryUncertainty {
+    fn default() -> Self {
+        Self {
+            position_fraction: 0.1,
+            position_floor_m: 0.05,
+            tilt_sigma_rad: 1f64.to_radians(),
+            heading_sigma_rad: 1f64.to_radians(),
+        }
+    }
+}
+
+impl TelemetryUncertainty {
+    /// The 6×6 covariance (right tangent `[ρ; φ]`) of a telemetered `T_A_B`.
+    pub fn covariance(&self, T_A_B: &Se3) -> Matrix6<f64> {
+        let sp = self.position_fraction * T_A_B.translation.norm() + self.position_floor_m;
+        Matrix6::from_diagonal(&nalgebra::Vector6::new(
+            sp * sp,
+            sp * sp,
+            sp * sp,
+            self.tilt_sigma_rad.powi(2),
+            self.tilt_sigma_rad.powi(2),
+            self.heading_sigma_rad.powi(2),
+        ))
+    }
 }
 
 impl Default for LocalizeOptions {
@@ -120,6 +219,9 @@ impl Default for LocalizeOptions {
             seed: 0,
             prior_T_A_B: None,
             prior_radius_m: 0.5,
+            guided_only: false,
+            telemetry: TelemetryUncertainty::default(),
+            telemetry_gate_chi2: 22.46,
         }
     }
 }
@@ -129,8 +231,22 @@ impl Default for LocalizeOptions {
 pub struct StationLocalization {
     /// `T_rover(A)_rover(B)` from WTLS (scale dropped).
     pub T_A_B: Se3,
-    /// Its 6×6 covariance (right tangent `[ρ; φ]`).
+    /// Its 6×6 covariance (right tangent `[ρ; φ]`): image noise of both stations' points
+    /// plus the pose errors of their camera-pair blocks (module doc, step 4).
     pub covariance: Matrix6<f64>,
+    /// The image-noise part of `covariance` (independent between legs).
+    pub covariance_pixel: Matrix6<f64>,
+    /// `∂ξ/∂δ_A`: the effect of station A's block pose errors (6·blocks, the order of its
+    /// [`crate::block_adjustment::Adjustment::block_covariance`]) on the leg; 0 columns without
+    /// that covariance.
+    pub sensitivity_a: DMatrix<f64>,
+    /// `∂ξ/∂δ_B`, the same for station B.
+    pub sensitivity_b: DMatrix<f64>,
+    /// Estimated angular σ of the keypoint identity between the stations, radians
+    /// ([`leg_covariance`]).
+    pub identity_sigma_rad: f64,
+    /// Estimated factor on the points' image-noise variance ([`leg_covariance`]).
+    pub pixel_variance_factor: f64,
     /// WTLS scale (1 for a consistent metric reconstruction).
     pub scale: f64,
     /// The 7×7 WTLS covariance `[t, δθ, s]`.
@@ -141,6 +257,8 @@ pub struct StationLocalization {
     pub T_A_B_umeyama: Se3,
     /// Putative 3D–3D matches.
     pub matches: usize,
+    /// Whether they came from the telemetry-guided matching (else global).
+    pub guided: bool,
     /// RANSAC inliers.
     pub inliers: usize,
     /// Seconds of the similarity stage (RANSAC + WTLS + Umeyama).
@@ -204,7 +322,9 @@ impl Estimator for SimEstimator<'_> {
     }
 }
 
-/// Localizes station B relative to station A from their station points (module doc).
+/// Localizes station B relative to station A from their station points (module doc),
+/// without the stations' block covariances: the leg covariance then treats the points'
+/// marginal covariances as independent. See [`localize_stations`].
 ///
 /// # Errors
 /// [`NavError::TooFewTiePoints`] or [`NavError::Similarity`].
@@ -213,6 +333,44 @@ pub fn localize(
     b: &[StationPoint],
     opts: &LocalizeOptions,
 ) -> Result<StationLocalization, NavError> {
+    localize_stations(&Side::points(a), &Side::points(b), opts)
+}
+
+/// One station of a leg for [`localize_stations`].
+#[derive(Debug, Clone, Copy)]
+pub struct Side<'a> {
+    /// Its station points.
+    pub points: &'a [StationPoint],
+    /// The joint covariance of its camera-pair blocks
+    /// ([`crate::block_adjustment::Adjustment::block_covariance`]).
+    pub block_covariance: Option<&'a DMatrix<f64>>,
+    /// Where its cameras look from (the mean left-Navcam centre), rover frame.
+    pub viewpoint_rover: Vector3<f64>,
+}
+
+impl<'a> Side<'a> {
+    /// Points alone (no block covariance, viewpoint at the rover origin).
+    pub fn points(points: &'a [StationPoint]) -> Self {
+        Self {
+            points,
+            block_covariance: None,
+            viewpoint_rover: Vector3::zeros(),
+        }
+    }
+}
+
+/// Localizes station B relative to station A (module doc) with the joint covariances of
+/// their camera-pair blocks (`block_a`, `block_b`), which give the correlated part of the
+/// leg covariance.
+///
+/// # Errors
+/// [`NavError::TooFewTiePoints`] or [`NavError::Similarity`].
+pub fn localize_stations(
+    sa: &Side,
+    sb: &Side,
+    opts: &LocalizeOptions,
+) -> Result<StationLocalization, NavError> {
+    let (a, b) = (sa.points, sb.points);
     let near = |p: &StationPoint| p.p_rover.norm() <= opts.max_range_m;
     let a: Vec<&StationPoint> = a.iter().filter(|p| near(p)).collect();
     let b: Vec<&StationPoint> = b.iter().filter(|p| near(p)).collect();
@@ -229,16 +387,16 @@ pub fn localize(
             },
         )
     };
-    let m = match &opts.prior_T_A_B {
+    let (m, guided) = match &opts.prior_T_A_B {
         Some(T) => {
             let g = guided_matches(&a, &b, T, opts);
-            if g.len() >= opts.min_inliers.max(3) * 2 {
-                g
+            if opts.guided_only || g.len() >= opts.min_inliers.max(3) * 2 {
+                (g, true)
             } else {
-                global()
+                (global(), false)
             }
         }
-        None => global(),
+        None => (global(), false),
     };
     let time_matching_s = tm.elapsed().as_secs_f64();
     let ts = std::time::Instant::now();
@@ -286,18 +444,218 @@ pub fn localize(
         .covariance
         .ok_or_else(|| NavError::Similarity("WTLS gave no covariance".into()))?;
     let T_A_B = Se3::new(w.rotation, w.translation);
-    let covariance = se3_covariance_from_similarity(&T_A_B, &C7);
+    let inl_a: Vec<&StationPoint> = idx.iter().map(|&i| a[m[i].query]).collect();
+    let inl_b: Vec<&StationPoint> = idx.iter().map(|&i| b[m[i].train]).collect();
+    let lc = leg_covariance(&T_A_B, w.scale, (&inl_a, sa), (&inl_b, sb))
+        .ok_or_else(|| NavError::Similarity("the leg's normal matrix is singular".into()))?;
     Ok(StationLocalization {
         T_A_B,
-        covariance,
+        covariance: lc.covariance,
+        covariance_pixel: lc.pixel,
+        sensitivity_a: lc.sensitivity_a,
+        sensitivity_b: lc.sensitivity_b,
+        identity_sigma_rad: lc.identity_sigma_rad,
+        pixel_variance_factor: lc.pixel_variance_factor,
         scale: w.scale,
         similarity_covariance: C7,
         variance_factor: w.variance_factor,
         T_A_B_umeyama: Se3::new(u.rotation, u.translation),
         matches: m.len(),
+        guided,
         inliers: idx.len(),
         time_similarity_s,
         time_matching_s,
+    })
+}
+
+/// `∂(s R exp(φ) p + t + Rρ)/∂[ρ, φ, σ]` at `(R, s)` (σ: relative scale change).
+fn jacobian(R: &Matrix3<f64>, scale: f64, p: &Vector3<f64>) -> SMatrix<f64, 3, 7> {
+    let mut J = SMatrix::<f64, 3, 7>::zeros();
+    J.fixed_view_mut::<3, 3>(0, 0).copy_from(R);
+    J.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(-scale * R * p.cross_matrix()));
+    J.fixed_view_mut::<3, 1>(0, 6).copy_from(&(scale * R * p));
+    J
+}
+
+/// The parts of a leg's covariance (module doc, step 4).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LegCovariance {
+    /// Total (marginal), right tangent `[ρ; φ]` of `T_A_B`.
+    pub covariance: Matrix6<f64>,
+    /// The independent part (image noise and keypoint identity).
+    pub pixel: Matrix6<f64>,
+    /// `∂ξ/∂δ_A` (6 × 6·blocks of A; 0 columns without A's block covariance).
+    pub sensitivity_a: DMatrix<f64>,
+    /// `∂ξ/∂δ_B`.
+    pub sensitivity_b: DMatrix<f64>,
+    /// Estimated angular σ of the keypoint identity between the stations, radians.
+    pub identity_sigma_rad: f64,
+    /// Estimated factor on the image-noise variance (≥ 1).
+    pub pixel_variance_factor: f64,
+}
+
+/// Covariance of a unit (1 rad) angular displacement of a point seen from `viewpoint`:
+/// `r² (I − v vᵀ)`, perpendicular to the ray.
+fn lateral_unit(p: &Vector3<f64>, viewpoint: &Vector3<f64>) -> Matrix3<f64> {
+    let d = p - viewpoint;
+    let r2 = d.norm_squared();
+    if r2 <= 0.0 {
+        return Matrix3::zeros();
+    }
+    let v = d / r2.sqrt();
+    (Matrix3::identity() - v * v.transpose()) * r2
+}
+
+/// First-order covariance of the similarity estimated from matched points `a[i] ≈ s R b[i] +
+/// t` (weights `W_i = (Σ_a,i + s² R Σ_b,i Rᵀ)⁻¹` from the marginal covariances, as the WTLS),
+/// by the sandwich `N⁻¹ (Σ_i J_iᵀ W_i Σ_ind,i W_i J_i + M_A C_A M_Aᵀ + M_B C_B M_Bᵀ) N⁻¹` in
+/// `θ = [ρ, φ, σ]` (`T̂ exp([ρ; φ])`, `s = ŝ(1 + σ)`), scale marginalised (module doc,
+/// step 4). The independent part `Σ_ind = Σ_pix + σ_id² (U_a + s² R U_b Rᵀ)` adds to the
+/// image noise the keypoint-identity error of the two stations (`U` = [`lateral_unit`] from
+/// each side's viewpoint), with `σ_id²` from the residuals (variance component estimation:
+/// `q = Σ eᵀ Σ_pix⁻¹ e` less what the block pose errors leave in them, `tr(C Gᵀ)`, less the
+/// redundancy `3n − 7`, over the identity term's share). A side without its block
+/// covariance `C` uses its points' marginal covariances as independent. `None` when the
+/// normal matrix is singular.
+pub fn leg_covariance(
+    T_A_B: &Se3,
+    scale: f64,
+    (a, side_a): (&[&StationPoint], &Side),
+    (b, side_b): (&[&StationPoint], &Side),
+) -> Option<LegCovariance> {
+    type M7 = SMatrix<f64, 7, 7>;
+    let (block_a, block_b) = (side_a.block_covariance, side_b.block_covariance);
+    let R = T_A_B.r();
+    let t = T_A_B.translation;
+    let s2 = scale * scale;
+    let cols = |c: Option<&DMatrix<f64>>| c.map_or(0, |c| c.nrows());
+    let (na, nb) = (cols(block_a), cols(block_b));
+    struct Row {
+        JW: SMatrix<f64, 7, 3>,
+        pix: Matrix3<f64>,
+        unit: Matrix3<f64>,
+        e: Vector3<f64>,
+    }
+    let mut rows = Vec::with_capacity(a.len());
+    let mut N = M7::zeros();
+    let mut Ma = DMatrix::<f64>::zeros(7, na);
+    let mut Mb = DMatrix::<f64>::zeros(7, nb);
+    for (pa, pb) in a.iter().zip(b) {
+        let J = jacobian(&R, scale, &pb.p_rover);
+        let W = (pa.cov_rover + R * pb.cov_rover * R.transpose() * s2).try_inverse()?;
+        let JW = J.transpose() * W;
+        N += JW * J;
+        let pix_a = if na > 0 {
+            pa.cov_pixel_rover
+        } else {
+            pa.cov_rover
+        };
+        let pix_b = if nb > 0 {
+            pb.cov_pixel_rover
+        } else {
+            pb.cov_rover
+        };
+        let mut Ua = DMatrix::<f64>::zeros(3, na);
+        for (blk, K) in pa.pose_jacobians() {
+            if 6 * blk + 6 <= na {
+                Ua.view_mut((0, 6 * blk), (3, 6)).copy_from(&K);
+            }
+        }
+        let mut Ub = DMatrix::<f64>::zeros(3, nb);
+        for (blk, K) in pb.pose_jacobians() {
+            if 6 * blk + 6 <= nb {
+                Ub.view_mut((0, 6 * blk), (3, 6))
+                    .copy_from(&(-(R * K * scale)));
+            }
+        }
+        let JWd = DMatrix::from_fn(7, 3, |i, j| JW[(i, j)]);
+        Ma += &JWd * &Ua;
+        Mb += &JWd * &Ub;
+        rows.push(Row {
+            JW,
+            pix: pix_a + R * pix_b * R.transpose() * s2,
+            unit: lateral_unit(&pa.p_rover, &side_a.viewpoint_rover)
+                + R * lateral_unit(&pb.p_rover, &side_b.viewpoint_rover) * R.transpose() * s2,
+            e: pa.p_rover - (scale * (R * pb.p_rover) + t),
+        });
+    }
+    let Ni = N.try_inverse()?;
+    let Nid = DMatrix::from_fn(7, 7, |i, j| Ni[(i, j)]);
+    let Sa = &Nid * &Ma;
+    let Sb = &Nid * &Mb;
+    // Variance components of the independent part, `Σ_ind = k Σ_pix + σ_id² U`: the image-noise
+    // scale k (≥ 1: image noise is the lower bound) and the keypoint identity σ_id² (≥ 0),
+    // by Förstner's iterated estimator: with `W = Σ_ind⁻¹` at the current values,
+    // `Σ_i tr(W V_a W V_b) θ_b · (3n − 7)/3n = Σ_i eᵀ W V_a W e` for `V = (Σ_pix, U)`.
+    let n = rows.len();
+    let share = if 3 * n > 7 {
+        (3 * n - 7) as f64 / (3 * n) as f64
+    } else {
+        1.0
+    };
+    let (mut k, mut var_id) = (1.0, 0.0);
+    for _ in 0..20 {
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for r in &rows {
+            let Some(W) = (r.pix * k + r.unit * var_id).try_inverse() else {
+                continue;
+            };
+            let (WP, WU) = (W * r.pix, W * r.unit);
+            a11 += (WP * WP).trace();
+            a12 += (WP * WU).trace();
+            a22 += (WU * WU).trace();
+            let We = W * r.e;
+            b1 += (We.transpose() * r.pix * We)[(0, 0)];
+            b2 += (We.transpose() * r.unit * We)[(0, 0)];
+        }
+        let (a11, a12, a22) = (a11 * share, a12 * share, a22 * share);
+        let det = a11 * a22 - a12 * a12;
+        let (mut kn, mut vn) = if det > 1e-12 * a11 * a22 {
+            ((b1 * a22 - b2 * a12) / det, (a11 * b2 - a12 * b1) / det)
+        } else {
+            (b1 / a11, 0.0)
+        };
+        if kn < 1.0 {
+            kn = 1.0;
+            vn = (b2 - a12) / a22;
+        }
+        if !(vn > 0.0) {
+            vn = 0.0;
+            kn = (b1 / a11).max(1.0);
+        }
+        if !(kn.is_finite() && vn.is_finite()) {
+            break;
+        }
+        let done = (kn - k).abs() < 1e-4 * k && (vn - var_id).abs() <= 1e-4 * var_id.max(1e-12);
+        (k, var_id) = (kn, vn);
+        if done {
+            break;
+        }
+    }
+    let mut P = M7::zeros();
+    for r in &rows {
+        P += r.JW * (r.pix * k + r.unit * var_id) * r.JW.transpose();
+    }
+    let pix = Ni * P * Ni;
+    let mut total = DMatrix::from_fn(7, 7, |i, j| pix[(i, j)]);
+    if let Some(C) = block_a {
+        total += &Sa * C * Sa.transpose();
+    }
+    if let Some(C) = block_b {
+        total += &Sb * C * Sb.transpose();
+    }
+    let six = |m: &DMatrix<f64>| {
+        let c = Matrix6::from_fn(|i, j| m[(i, j)]);
+        0.5 * (c + c.transpose())
+    };
+    Some(LegCovariance {
+        covariance: six(&total),
+        pixel: six(&DMatrix::from_fn(7, 7, |i, j| pix[(i, j)])),
+        sensitivity_a: Sa.rows(0, 6).into_owned(),
+        sensitivity_b: Sb.rows(0, 6).into_owned(),
+        identity_sigma_rad: var_id.sqrt(),
+        pixel_variance_factor: k,
     })
 }
 
@@ -396,6 +754,16 @@ pub fn pose_nees(T_est: &Se3, cov: &Matrix6<f64>, T_true: &Se3) -> Option<f64> {
         .map(|ci| (xi.transpose() * ci * xi)[(0, 0)])
 }
 
+/// Normalised error squared of the attitude alone, `φᵀ Σ_φφ⁻¹ φ` with `φ` the rotation part
+/// of `log(T_est⁻¹ T_true)`; χ²(3) distributed for a consistent estimator.
+pub fn rotation_nees(T_est: &Se3, cov: &Matrix6<f64>, T_true: &Se3) -> Option<f64> {
+    let xi = T_true.minus(T_est);
+    let phi = Vector3::new(xi[3], xi[4], xi[5]);
+    let c: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into_owned();
+    c.try_inverse()
+        .map(|ci| (phi.transpose() * ci * phi)[(0, 0)])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -437,11 +805,15 @@ mod tests {
             a.push(StationPoint {
                 p_rover: qa,
                 cov_rover: Matrix3::identity() * sa * sa,
+                cov_pixel_rover: Matrix3::identity() * sa * sa,
+                pose_shares: vec![],
                 descriptor: d,
             });
             b.push(StationPoint {
                 p_rover: p_b + jitter(sb, &mut rng),
                 cov_rover: Matrix3::identity() * sb * sb,
+                cov_pixel_rover: Matrix3::identity() * sb * sb,
+                pose_shares: vec![],
                 descriptor: d,
             });
         }
@@ -462,6 +834,103 @@ mod tests {
         let mean = nees.iter().sum::<f64>() / nees.len() as f64;
         // χ²(6) has mean 6; 20 draws: the mean lies within about ±2.5 of it.
         assert!(mean > 3.0 && mean < 10.0, "mean NEES {mean}");
+    }
+
+    /// Two stations whose points come from two camera-pair blocks each; every trial draws
+    /// the blocks' pose errors from a correlated block covariance (shared by all points of
+    /// a block) and independent image noise.
+    fn block_trial(rng: &mut StdRng, C: &DMatrix<f64>) -> (Vec<StationPoint>, Vec<StationPoint>) {
+        let T_A_B = Se3::new(
+            So3::exp(&Vector3::new(0.01, -0.02, 0.3)),
+            Vector3::new(3.0, 0.5, 0.05),
+        );
+        let L = C.clone().cholesky().unwrap().l();
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let draw = |n: usize, rng: &mut StdRng| {
+            let z = DMatrix::from_fn(n, 1, |_, _| unit.sample(rng));
+            &L * z
+        };
+        let (da, db) = (draw(12, rng), draw(12, rng));
+        let (mut a, mut b) = (vec![], vec![]);
+        for i in 0..80 {
+            let p_a = Vector3::new(
+                5.0 + (i % 9) as f64 * 0.7,
+                -4.0 + (i % 13) as f64 * 0.6,
+                0.3 + 0.1 * (i % 4) as f64,
+            );
+            let p_b = T_A_B.inverse().transform_point(&p_a);
+            let blk = i % 2;
+            let mk = |p: Vector3<f64>, d: &DMatrix<f64>, rng: &mut StdRng| {
+                let s = 0.001 * p.norm();
+                let mut sp = StationPoint {
+                    p_rover: p,
+                    cov_rover: Matrix3::zeros(),
+                    cov_pixel_rover: Matrix3::identity() * s * s,
+                    pose_shares: vec![(blk, Matrix3::identity())],
+                    descriptor: [0.0; 128],
+                };
+                let (_, K) = sp.pose_jacobians().next().unwrap();
+                let delta = nalgebra::Vector6::from_fn(|k, _| d[(6 * blk + k, 0)]);
+                let Cb: Matrix6<f64> = C.fixed_view::<6, 6>(6 * blk, 6 * blk).into_owned();
+                sp.p_rover += K * delta
+                    + Vector3::new(unit.sample(rng), unit.sample(rng), unit.sample(rng)) * s;
+                sp.cov_rover = sp.cov_pixel_rover + K * Cb * K.transpose();
+                sp
+            };
+            let mut pa = mk(p_a, &da, rng);
+            let mut pb = mk(p_b, &db, rng);
+            pa.descriptor[i % 128] = 1.0 + (i / 128) as f32;
+            pb.descriptor = pa.descriptor;
+            a.push(pa);
+            b.push(pb);
+        }
+        (a, b)
+    }
+
+    #[test]
+    fn the_leg_covariance_carries_the_shared_block_pose_errors() {
+        // Block pose errors (0.05°, 1 mm) strongly correlated between the two blocks.
+        let mut C = DMatrix::<f64>::zeros(12, 12);
+        for k in 0..6 {
+            let s2 = if k < 3 {
+                1e-6
+            } else {
+                0.05f64.to_radians().powi(2)
+            };
+            C[(k, k)] = s2;
+            C[(k + 6, k + 6)] = s2;
+            C[(k, k + 6)] = 0.9 * s2;
+            C[(k + 6, k)] = 0.9 * s2;
+        }
+        let truth = Se3::new(
+            So3::exp(&Vector3::new(0.01, -0.02, 0.3)),
+            Vector3::new(3.0, 0.5, 0.05),
+        );
+        let mut rng = StdRng::seed_from_u64(3);
+        let (mut with, mut without) = (vec![], vec![]);
+        for _ in 0..40 {
+            let (a, b) = block_trial(&mut rng, &C);
+            let side = |p| Side {
+                points: p,
+                block_covariance: Some(&C),
+                viewpoint_rover: Vector3::zeros(),
+            };
+            let opts = LocalizeOptions {
+                inlier_floor_m: 0.05,
+                ..LocalizeOptions::default()
+            };
+            let l = localize_stations(&side(&a), &side(&b), &opts).unwrap();
+            assert!(l.inliers >= 70, "{}", l.inliers);
+            with.push(pose_nees(&l.T_A_B, &l.covariance, &truth).unwrap());
+            let l = localize(&a, &b, &opts).unwrap();
+            without.push(pose_nees(&l.T_A_B, &l.covariance, &truth).unwrap());
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        // χ²₆: mean 6; 40 draws put the mean within about ±1.7 (95 %).
+        let (m, m0) = (mean(&with), mean(&without));
+        assert!(m > 4.0 && m < 8.5, "NEES with the block covariance {m}");
+        // Treating the points as independent is far too optimistic.
+        assert!(m0 > 3.0 * m, "NEES without {m0}, with {m}");
     }
 
     #[test]

@@ -26,7 +26,7 @@ use crate::pipeline::{LocalizationInput, StationResult};
 use crate::station_localization::StationPoint;
 
 /// Format version of [`StationProducts`] (bump when its fields change).
-pub const PRODUCTS_VERSION: u32 = 1;
+pub const PRODUCTS_VERSION: u32 = 2;
 
 /// What later stages need of a processed station (module doc).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,6 +74,9 @@ impl LocalizationInput for StationProducts {
     }
     fn frame_pivot_rover(&self) -> Vector3<f64> {
         self.frame_pivot_rover
+    }
+    fn block_covariance(&self) -> Option<&nalgebra::DMatrix<f64>> {
+        self.adjustment.block_covariance.as_ref()
     }
 }
 
@@ -223,6 +226,8 @@ mod tests {
             points: vec![StationPoint {
                 p_rover: Vector3::new(3.0, 1.0 / 7.0, 0.4),
                 cov_rover: Matrix3::from_fn(|i, j| 1e-5 * (1 + i * j) as f64 / 3.0),
+                cov_pixel_rover: Matrix3::from_fn(|i, j| 1e-6 * (1 + i * j) as f64 / 7.0),
+                pose_shares: vec![(1, Matrix3::identity() * (1.0 / 3.0))],
                 descriptor,
             }],
             frame_rotation_covariance: Matrix3::identity() * 1e-7 / 3.0,
@@ -235,6 +240,9 @@ mod tests {
                 rejected_observations: 1,
                 T_rover_cam: vec![pose(1.0), pose(2.0)],
                 pose_covariance: vec![None, Some(Matrix6::identity() * 1e-9)],
+                block_covariance: Some(nalgebra::DMatrix::from_fn(12, 12, |i, j| {
+                    1e-9 * (1.0 + (i * j) as f64 / 7.0) + if i == j { 1e-7 } else { 0.0 }
+                })),
             },
             warnings: vec!["w".into()],
             time_s: 1.5,

@@ -366,7 +366,8 @@ pub fn check_pair(
 
 /// Forward intersection of observations at the given `T_rover_cam` poses, with covariance
 /// (module doc, step 5). `pose_cov[i]` optionally adds the 6×6 covariance of the pose of
-/// image `i` (right perturbation of `T_cam_rover`).
+/// image `i` (right perturbation of `T_cam_rover`), each view's independently (for shared,
+/// correlated pose errors use [`intersect_with_shares`]).
 pub fn intersect(
     images: &[StationImage],
     T_rover_cam: &[Se3],
@@ -374,6 +375,27 @@ pub fn intersect(
     pixel_sigma_px: f64,
     pose_cov: Option<&[Option<nalgebra::Matrix6<f64>>]>,
 ) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    let views = intersection_views(images, T_rover_cam, observations, pixel_sigma_px)?;
+    let views: Vec<View> = views
+        .into_iter()
+        .map(|(i, v)| match pose_cov.and_then(|p| p[i]) {
+            Some(P) => v.with_pose_covariance(P),
+            None => v,
+        })
+        .collect();
+    let t = triangulate(&views, Method::Auto).ok()?;
+    (t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite()))
+        .then_some((t.p_world, t.covariance))
+}
+
+/// The views of a forward intersection: image index and view (normalized coordinates, the
+/// pixel covariance mapped through the model's Jacobian); `None` with fewer than two usable.
+fn intersection_views(
+    images: &[StationImage],
+    T_rover_cam: &[Se3],
+    observations: &[(usize, Vector2<f64>)],
+    pixel_sigma_px: f64,
+) -> Option<Vec<(usize, View)>> {
     let mut views = Vec::with_capacity(observations.len());
     for (i, px) in observations {
         let cam = &images[*i].camera;
@@ -386,18 +408,70 @@ pub fn intersect(
         let A = Matrix2::new(J[(0, 0)], J[(0, 1)], J[(1, 0)], J[(1, 1)]);
         let Ai = A.try_inverse()?;
         let cov = Ai * Ai.transpose() * (pixel_sigma_px * pixel_sigma_px);
-        let mut v = View::new(T_rover_cam[*i].inverse(), n, cov);
-        if let Some(Some(P)) = pose_cov.map(|p| p[*i]) {
-            v = v.with_pose_covariance(P);
-        }
-        views.push(v);
+        views.push((*i, View::new(T_rover_cam[*i].inverse(), n, cov)));
     }
-    if views.len() < 2 {
+    (views.len() >= 2).then_some(views)
+}
+
+/// A forward intersection that keeps the image-noise part of its covariance apart from the
+/// pose errors of the camera-pair blocks it was seen from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SharedIntersection {
+    /// The point, rover frame, metres.
+    pub p_rover: Vector3<f64>,
+    /// Covariance from image noise alone, m² (independent between points).
+    pub cov_pixel: Matrix3<f64>,
+    /// `(block, S_b)` per camera-pair block that saw the point (module doc of
+    /// [`crate::station_localization`], step 1): a pose error `δ_b` of block `b` (right
+    /// perturbation of its `T_cam_rover`) moves the point by `S_b [I, −[p]×] δ_b`, where
+    /// `S_b = (Σ_i H_i)⁻¹ Σ_{i∈b} H_i` is the block's share of the views' information `H_i`.
+    pub shares: Vec<(usize, Matrix3<f64>)>,
+}
+
+/// Forward intersection (as [`intersect`], without pose covariances) that also returns the
+/// first-order effect of each camera-pair block's pose error on the point: all views of a
+/// block move together, so the point moves with them (a point seen in one stereo pair only
+/// moves rigidly with that pair, `S_b = I`).
+pub fn intersect_with_shares(
+    setup: &StationSetup,
+    T_rover_cam: &[Se3],
+    observations: &[(usize, Vector2<f64>)],
+    pixel_sigma_px: f64,
+) -> Option<SharedIntersection> {
+    let views = intersection_views(&setup.images, T_rover_cam, observations, pixel_sigma_px)?;
+    let plain: Vec<View> = views.iter().map(|(_, v)| v.clone()).collect();
+    let t = triangulate(&plain, Method::Auto).ok()?;
+    if !(t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let t = triangulate(&views, Method::Auto).ok()?;
-    (t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite()))
-        .then_some((t.p_world, t.covariance))
+    let p = t.p_world;
+    let mut per_block: BTreeMap<usize, Matrix3<f64>> = BTreeMap::new();
+    let mut total = Matrix3::zeros();
+    for (i, v) in &views {
+        let R = v.T_cam_world.r();
+        let q = v.T_cam_world.transform_point(&p);
+        // d(x/z, y/z)/dp_rover.
+        let D = nalgebra::Matrix2x3::new(
+            1.0 / q.z,
+            0.0,
+            -q.x / (q.z * q.z),
+            0.0,
+            1.0 / q.z,
+            -q.y / (q.z * q.z),
+        ) * R;
+        let H = D.transpose() * v.cov_obs.try_inverse()? * D;
+        *per_block
+            .entry(setup.block_of(*i))
+            .or_insert_with(Matrix3::zeros) += H;
+        total += H;
+    }
+    let ti = total.try_inverse()?;
+    let shares = per_block.into_iter().map(|(b, H)| (b, ti * H)).collect();
+    Some(SharedIntersection {
+        p_rover: p,
+        cov_pixel: t.covariance,
+        shares,
+    })
 }
 
 /// SIFT features of every image of a station (in parallel).

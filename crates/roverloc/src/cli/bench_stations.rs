@@ -157,6 +157,16 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
         ),
         ("mean_position_nees", &["mean_position_nees"]),
         ("mean_leg_pose_nees", &["mean_leg_pose_nees"]),
+        ("mean_leg_position_nees", &["mean_leg_position_nees"]),
+        ("mean_leg_rotation_nees", &["mean_leg_rotation_nees"]),
+        (
+            "mean_pair_pose_nees.proposed",
+            &["mean_pair_pose_nees", "proposed"],
+        ),
+        (
+            "mean_pair_pose_nees.classical_tr",
+            &["mean_pair_pose_nees", "classical_tr"],
+        ),
     ] {
         mean.insert(name.into(), json!(mean_of(path)));
     }

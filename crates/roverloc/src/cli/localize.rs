@@ -21,7 +21,7 @@ use clap::Args;
 use roverloc_data::{StationTruth, load_station_dir};
 use roverloc_geom::lie::Se3;
 use roverloc_nav::pipeline::{TraverseLocalization, localize_traverse, process_station};
-use roverloc_nav::station_localization::{pose_nees, position_nees};
+use roverloc_nav::station_localization::{pose_nees, position_nees, rotation_nees};
 use serde_json::{Value, json};
 
 use super::output::write_atomic;
@@ -70,6 +70,9 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
             "rotation_error_deg": (l.T_A_B.rotation * truth_step.rotation.inverse()).angle().to_degrees(),
             "umeyama_position_error_m": (l.T_A_B_umeyama.translation - truth_step.translation).norm(),
             "nees_pose": pose_nees(&l.T_A_B, &l.covariance, &truth_step),
+            "nees_position": position_nees(&l.T_A_B, &l.covariance, &truth_step.translation),
+            "nees_rotation": rotation_nees(&l.T_A_B, &l.covariance, &truth_step),
+            "source": if l.uses_images() { "wtls" } else { "telemetry" },
             "distance_m": truth_step.translation.norm(),
         }));
     }
@@ -92,6 +95,7 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
         .filter_map(|l| l["nees_pose"].as_f64())
         .collect();
     let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let of = |k: &str| -> Vec<f64> { legs.iter().filter_map(|l| l[k].as_f64()).collect() };
     let pos_nees: Vec<f64> = nees.iter().flatten().copied().collect();
     json!({
         "path_length_m": path,
@@ -103,6 +107,8 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
         "position_nees_within_95pct": pos_nees.iter().filter(|v| **v <= 7.815).count(),
         "mean_leg_pose_nees": mean(&leg_nees),
         "leg_pose_nees_within_95pct": leg_nees.iter().filter(|v| **v <= 12.59).count(),
+        "mean_leg_position_nees": mean(&of("nees_position")),
+        "mean_leg_rotation_nees": mean(&of("nees_rotation")),
     })
 }
 
@@ -112,7 +118,7 @@ pub fn traverse_json(t: &TraverseLocalization, times: &[f64]) -> Value {
         "legs": t.legs.iter().map(|l| {
             let mut v = json!({
                 "stations": [l.stations.0, l.stations.1],
-                "source": if l.localization.is_ok() { "wtls" } else { "telemetry" },
+                "source": if l.uses_images() { "wtls" } else { "telemetry" },
                 "T_A_B": pose_json(&l.T_A_B),
                 "covariance": mat6_json(&l.covariance),
                 "T_A_B_umeyama": pose_json(&l.T_A_B_umeyama),
@@ -120,6 +126,9 @@ pub fn traverse_json(t: &TraverseLocalization, times: &[f64]) -> Value {
             match &l.localization {
                 Ok(x) => {
                     v["matches"] = json!(x.matches);
+                    v["guided"] = json!(x.guided);
+                    v["identity_sigma_deg"] = json!(x.identity_sigma_rad.to_degrees());
+                    v["pixel_variance_factor"] = json!(x.pixel_variance_factor);
                     v["inliers"] = json!(x.inliers);
                     v["scale"] = json!(x.scale);
                     v["variance_factor"] = json!(x.variance_factor);
@@ -236,11 +245,7 @@ pub fn run(args: &LocalizeArgs) -> Result<ExitCode> {
                 format!("{}→{}", l.stations.0, l.stations.1),
                 m,
                 i,
-                if l.localization.is_ok() {
-                    "wtls"
-                } else {
-                    "telemetry"
-                }
+                if l.uses_images() { "wtls" } else { "telemetry" }
             );
         }
         if let Some(e) = v["evaluation"].as_object() {

@@ -57,8 +57,8 @@ use super::station::{station_json, tie_points_csv};
 use super::terrain::{product_files, terrain_json};
 
 /// Format versions of the stages' outputs (enter the fingerprints).
-const ADJUST_VERSION: u32 = 1;
-const LOCALIZE_VERSION: u32 = 1;
+const ADJUST_VERSION: u32 = 2;
+const LOCALIZE_VERSION: u32 = 2;
 const TERRAIN_VERSION: u32 = 1;
 const PREDICT_VERSION: u32 = 1;
 const ADJUST_OUTPUTS: [&str; 3] = ["adjustment.json", "tie_points.csv", "station.cbor"];
@@ -654,6 +654,7 @@ fn summarize(
     completion: &Completion,
 ) -> Value {
     // Mean errors over the left Navcams of all stations, per method (from adjustment.json).
+    let mut pair_nees = serde_json::Map::new();
     let (mut pos, mut ang, mut sigma0) = (
         serde_json::Map::new(),
         serde_json::Map::new(),
@@ -672,6 +673,15 @@ fn summarize(
             }
         }
         pos.insert(key.into(), json!(mean(&d)));
+        pair_nees.insert(
+            key.into(),
+            json!(mean(
+                &good
+                    .iter()
+                    .flat_map(|g| nums(&g.json["errors"][key]["pose_nees"]))
+                    .collect::<Vec<_>>()
+            )),
+        );
         ang.insert(key.into(), json!(mean(&a)));
         sigma0.insert(key.into(), json!(mean(&s0)));
     }
@@ -726,6 +736,9 @@ fn summarize(
         "sigma0_px": sigma0,
         "mean_position_nees": eval["mean_position_nees"],
         "mean_leg_pose_nees": eval["mean_leg_pose_nees"],
+        "mean_leg_position_nees": eval["mean_leg_position_nees"],
+        "mean_leg_rotation_nees": eval["mean_leg_rotation_nees"],
+        "mean_pair_pose_nees": pair_nees,
         "legs": eval["legs"],
         "traverse": traverse,
         "warnings": warnings,

@@ -137,6 +137,7 @@ fn errors_json(e: &[MethodErrors]) -> Value {
                     "mean_angle_error_deg": m.mean_angle_error_rad.to_degrees(),
                     "position_error_mm": m.position_error_m.iter().map(|v| v * 1e3).collect::<Vec<_>>(),
                     "angle_error_deg": m.angle_error_rad.iter().map(|v| v.to_degrees()).collect::<Vec<_>>(),
+                    "pose_nees": m.pose_nees,
                 }),
             )
         })
