@@ -7,7 +7,7 @@
 //! | [`block_adjustment`] | multiview block adjustment with joint-angle pseudo-observations; Classical-TR and BA+Geometry on the same tie points | seed 002 eqs. 8–15 |
 //! | [`station_localization`] | 3D–3D matches between stations, RANSAC, WTLS similarity with covariance, chaining, NEES | seed 000 |
 //! | [`terrain`] | station DEM (+σ) and orthoimage: rectification, SGM, points with covariance, gridding; errors per range band | seed 002 (dense matching → forward intersection → DEM/DOM) |
-//! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth | — |
+//! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth; a traverse's legs with the telemetry check and correlated chaining | — |
 //! | [`station_products`] | the persisted form of a processed station (bit-exact serde round trip) for resumable runs | — |
 //!
 //! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
@@ -27,12 +27,19 @@
 //! | angle error, deg | 0.467 | 0.754 | 0.137 |
 //! | σ̂0, px | — | 0.190 | 0.194 |
 //!
-//! 2.8 s per station (1.7–2.2 s of it SIFT; the adjustment 0.05–0.2 s). Localization over the
-//! 10-station traverses: relative localization error 0.43 % (WTLS; 0.19–0.72 % per seed) vs
-//! 1.14 % (Umeyama); mean position NEES of the chained stations 3.6 (χ²₃: 3), mean leg pose
-//! NEES 15.1 (χ²₆: 6, i.e. the leg covariances are about 2.5× optimistic); 1.4 ms per leg for
-//! RANSAC + WTLS + Umeyama. The Navcam ↔ Hazcam link is the weak part at 512 px: SIFT finds
-//! almost no correct matches across the 3–4× scale change, so BA+Geometry rarely has a datum.
+//! 2.8 s per station (1.7–2.2 s of it SIFT; the adjustment 0.05–0.2 s; `perf` of one
+//! station: SIFT 77 % — descriptors 40 %, detection 22 %, blur 11 % — matching 12 %).
+//! Localization over the 10-station traverses (45 legs): relative localization error 0.27 %
+//! (WTLS; 0.17–0.40 % per seed) vs 0.50 % (Umeyama). Covariance consistency, against χ²
+//! (95 % range of the mean of 45 draws in brackets): leg pose NEES 8.7 (χ²₆: 6 [5.0, 7.0];
+//! 35/45 legs below the 95 % point 12.59), its attitude part 3.1 (χ²₃: 3 [2.3, 3.7]), its
+//! position part 5.1 (χ²₃); chained position NEES 4.7 (χ²₃: 3; 37/45 below 7.81); the
+//! proposed Navcam poses 4.4 (χ²₆). Before the leg covariance carried the shared block pose
+//! errors and the keypoint identity ([`station_localization`] step 4), the leg NEES was 15.1
+//! and the relative localization error 0.43 % / 1.14 %. 1.4–2.4 ms per leg for RANSAC +
+//! WTLS + Umeyama + covariance. The Navcam ↔ Hazcam link is the weak part at 512 px: SIFT
+//! finds almost no correct matches across the 3–4× scale change, so BA+Geometry rarely has a
+//! datum.
 #![allow(non_snake_case)]
 #![deny(missing_docs)]
 

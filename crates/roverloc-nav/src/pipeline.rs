@@ -2,7 +2,12 @@
 //! methods ([`crate::block_adjustment`]), station points for localization
 //! ([`crate::station_localization::station_points`]) — with the warnings a ground team needs
 //! (too few tie points, no Hazcam pair, Navcam pairs not linked to the Hazcam) and, when the
-//! data set has truth, the seed-002 Table-I errors of every method.
+//! data set has truth, the seed-002 Table-I errors of every method (and the NEES of each
+//! method's pair poses). A traverse ([`localize_traverse`]) localizes consecutive stations,
+//! checks every leg against the telemetered relative pose (Mahalanobis gate under both
+//! covariances; on failure a telemetry-guided retry, then the telemetry with a typed
+//! [`LegFallback`]) and chains the legs with the cross covariance of the block pose errors
+//! consecutive legs share.
 
 use std::time::Instant;
 

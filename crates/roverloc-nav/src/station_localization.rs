@@ -6,27 +6,42 @@
 //!
 //! Method:
 //! 1. Station points: every tie point of a station with a Navcam-left observation, intersected
-//!    at the adjusted poses ([`crate::block_adjustment`]) with its covariance — image noise at
-//!    the adjustment's σ̂0 plus the pose covariances of the views (the "complete" error model
-//!    of seed 002 eq. 7; range-dependent by construction: the covariance grows with the square
-//!    of the distance).
+//!    at the adjusted poses ([`crate::block_adjustment`]). Its error has two parts, kept
+//!    apart: image noise at the adjustment's σ̂0 (`cov_pixel_rover`, independent between
+//!    points; range-dependent by construction, growing with the square of the distance), and
+//!    the pose errors `δ_b` of the camera-pair blocks that saw it, *shared* by all points of a
+//!    block: a point moves by `S_b [I, −[p]×] δ_b` (`S_b` the block's share of the views'
+//!    information, `I` for a point of one stereo pair, which moves rigidly with it). The
+//!    joint covariance of all blocks (cross covariances included,
+//!    [`crate::block_adjustment::Adjustment::block_covariance`]) gives the marginal
+//!    `cov_rover` (seed 002 eq. 7, "complete" error model) and, in step 4, the leg.
 //! 2. Matches between stations: the points' SIFT descriptors (ratio test, mutual check) —
 //!    globally, as seed 000 (no initial value), or, given the telemetered relative pose
 //!    ([`LocalizeOptions::prior_T_A_B`]), guided: each point of B is moved into A's frame by
 //!    the prior and matched among A's points within [`LocalizeOptions::prior_radius_m`]
 //!    (ratio test among those candidates, one A point per B point). The prior only restricts
 //!    the search; the pose comes from the points alone. Guided matching falls back to global
-//!    matching when it finds too few matches.
+//!    matching when it finds too few matches (unless [`LocalizeOptions::guided_only`]).
 //! 3. RANSAC (LO-RANSAC of [`roverloc_geom::ransac`]) on the 3D–3D matches: minimal samples of
 //!    3 solved by Umeyama, residual the Mahalanobis distance of `p_A − (s R p_B + t)` under
-//!    `Σ_A + R Σ_B Rᵀ` (threshold [`LocalizeOptions::inlier_mahalanobis`]); inliers refined by
-//!    Umeyama.
+//!    the marginal `Σ_A + R Σ_B Rᵀ` (threshold [`LocalizeOptions::inlier_mahalanobis`]);
+//!    inliers refined by Umeyama.
 //! 4. The rigorous WTLS similarity on the inliers ([`roverloc_geom::similarity::wtls()`]) with
-//!    both covariance sets, giving `S_A_B` and its 7×7 covariance `[t, δθ, s]`; Umeyama on the
-//!    same inliers is kept as the seed's unweighted baseline.
+//!    the marginal covariances as weights, giving `S_A_B`; Umeyama on the same inliers is kept
+//!    as the seed's unweighted baseline. Its covariance ([`leg_covariance`]) is the
+//!    first-order sandwich of that estimator: the independent errors (image noise, scaled by
+//!    a variance factor `k ≥ 1`, plus the *keypoint identity* — the keypoints two stations
+//!    metres apart detect are not exactly the same ground point — an angular error
+//!    `σ_id` across each station's rays) and the block pose errors of both stations through
+//!    the leg's sensitivities `S_A = ∂ξ/∂δ_A`, `S_B = ∂ξ/∂δ_B`. `k` and `σ_id²` are variance
+//!    components estimated from the inliers' residuals (Förstner's iterated estimator): no
+//!    station knows the identity error; on the simulator's 512-px stations it is 0.05–0.11°
+//!    (about 0.5–1 px), 3–6× the image noise, and treating the points as independent with
+//!    image noise alone made the leg covariance ~2.5× optimistic (NEES 15 for χ²₆).
 //! 5. Chaining: `T_world_k = T_world_{k−1} · T_{k−1,k}` with the right-tangent covariance
-//!    `Σ_k = Ad(T_step⁻¹) Σ_{k−1} Ad(T_step⁻¹)ᵀ + Σ_step`, where `Σ_step` maps `[δt, δθ]`
-//!    into `[ρ; φ]` by `ρ = Rᵀ δt` (scale marginalised).
+//!    `Σ_k = Ad(T_step⁻¹) Σ_{k−1} Ad(T_step⁻¹)ᵀ + Σ_step` ([`chain`]), plus in
+//!    [`crate::pipeline::localize_traverse`] the cross terms of the block errors that two
+//!    consecutive legs share.
 //!
 //! Conventions: `T_a_b` maps frame b into frame a; `rover_A`, `rover_B` the rover frames at
 //! the stations. Failure modes: fewer than [`LocalizeOptions::min_inliers`] consistent matches
@@ -620,7 +635,7 @@ pub fn leg_covariance(
             kn = 1.0;
             vn = (b2 - a12) / a22;
         }
-        if !(vn > 0.0) {
+        if vn.is_nan() || vn <= 0.0 {
             vn = 0.0;
             kn = (b1 / a11).max(1.0);
         }

@@ -439,7 +439,7 @@ pub fn intersect_with_shares(
     pixel_sigma_px: f64,
 ) -> Option<SharedIntersection> {
     let views = intersection_views(&setup.images, T_rover_cam, observations, pixel_sigma_px)?;
-    let plain: Vec<View> = views.iter().map(|(_, v)| v.clone()).collect();
+    let plain: Vec<View> = views.iter().map(|(_, v)| *v).collect();
     let t = triangulate(&plain, Method::Auto).ok()?;
     if !(t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite())) {
         return None;
