@@ -526,13 +526,13 @@ fn lateral_unit(p: &Vector3<f64>, viewpoint: &Vector3<f64>) -> Matrix3<f64> {
 /// t` (weights `W_i = (Σ_a,i + s² R Σ_b,i Rᵀ)⁻¹` from the marginal covariances, as the WTLS),
 /// by the sandwich `N⁻¹ (Σ_i J_iᵀ W_i Σ_ind,i W_i J_i + M_A C_A M_Aᵀ + M_B C_B M_Bᵀ) N⁻¹` in
 /// `θ = [ρ, φ, σ]` (`T̂ exp([ρ; φ])`, `s = ŝ(1 + σ)`), scale marginalised (module doc,
-/// step 4). The independent part `Σ_ind = Σ_pix + σ_id² (U_a + s² R U_b Rᵀ)` adds to the
-/// image noise the keypoint-identity error of the two stations (`U = r² (I − v vᵀ)` from
-/// each side's viewpoint), with `σ_id²` from the residuals (variance component estimation:
-/// `q = Σ eᵀ Σ_pix⁻¹ e` less what the block pose errors leave in them, `tr(C Gᵀ)`, less the
-/// redundancy `3n − 7`, over the identity term's share). A side without its block
-/// covariance `C` uses its points' marginal covariances as independent. `None` when the
-/// normal matrix is singular.
+/// step 4). The independent part `Σ_ind = k Σ_pix + σ_id² (U_a + s² R U_b Rᵀ)` adds to the
+/// image noise the keypoint-identity error of the two stations (`U = r² (I − v vᵀ)`, across
+/// the ray `v` from each side's viewpoint at range `r`); `k ≥ 1` and `σ_id² ≥ 0` are variance
+/// components of the residuals (Förstner's iterated estimator, redundancy `3n − 7`; the
+/// block pose errors leave almost nothing in the residuals of a similarity and are not
+/// counted). A side without its block covariance `C` uses its points' marginal covariances
+/// as independent. `None` when the normal matrix is singular.
 pub fn leg_covariance(
     T_A_B: &Se3,
     scale: f64,
