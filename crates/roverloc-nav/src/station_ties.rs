@@ -24,7 +24,8 @@
 //!    left-Navcam feature with a stereo partner is intersected in its own pair, projected into
 //!    the Hazcam at the approximate poses, and matched to the Hazcam feature within
 //!    [`TieOptions::guided_radius_px`] whose descriptor is nearest, if that distance is below
-//!    [`TieOptions::guided_ratio`] times the distance to the nearest other Hazcam feature.
+//!    [`TieOptions::guided_ratio`] times the distance to the nearest other Hazcam feature
+//!    within [`TieOptions::guided_context_px`] of the prediction.
 //! 4. Tracks by union–find ([`roverloc_image::tie_points`]); a track with two features of one
 //!    image is dropped.
 //! 5. Forward intersection of every track ([`roverloc_geom::triangulation`]) in normalized
@@ -183,8 +184,16 @@ pub struct TieOptions {
     /// Guided Navcam → Hazcam matching: search radius around the predicted pixel, pixels.
     pub guided_radius_px: f64,
     /// Guided matching: the best candidate's descriptor distance must be below this times the
-    /// distance to the nearest other feature of the image.
+    /// distance to the nearest other feature within [`TieOptions::guided_context_px`].
     pub guided_ratio: f32,
+    /// Guided matching: the ratio test compares with the features within this many pixels of
+    /// the predicted pixel (those a wrong match could come from given the pose errors);
+    /// `f64::INFINITY` (default): the whole image. Measured (`roverloc bench stations
+    /// --seeds 1,2,3,4,5 --stations 10`) with 48 px: the Hazcam enters the adjustment at
+    /// most stations and BA+Geometry runs on all seeds (δ 20 mm, 0.65°), but the proposed
+    /// method gets worse (δ 1.12 → 1.44 mm, 0.137 → 0.175°, pair-pose NEES 4.4 → 12.6): the
+    /// extra Navcam–Hazcam ties or the Hazcam prior are less accurate than they are weighted.
+    pub guided_context_px: f64,
     /// Image-point precision used for the intersection covariance, pixels.
     pub pixel_sigma_px: f64,
 }
@@ -209,6 +218,7 @@ impl Default for TieOptions {
             max_ties_per_link: 100,
             guided_radius_px: 8.0,
             guided_ratio: 0.9,
+            guided_context_px: f64::INFINITY,
             pixel_sigma_px: 0.2,
         }
     }
@@ -685,18 +695,24 @@ fn guided_matches(
     use roverloc_image::matching::MatchDescriptor;
     let T_b_rover = b.T_rover_cam.inverse();
     let r2 = opts.guided_radius_px * opts.guided_radius_px;
+    let c2 = opts.guided_context_px.max(opts.guided_radius_px).powi(2);
     let mut out: Vec<roverloc_image::matching::Match> = Vec::new();
     for (q, p) in pts.iter().enumerate() {
         let Some(p) = p else { continue };
         let Some(pred) = b.camera.project(&T_b_rover.transform_point(p)) else {
             continue;
         };
-        // Best candidate within the radius, and the two nearest descriptors overall.
+        // Best candidate within the radius, and the two nearest descriptors within the
+        // context radius (the features it could be confused with).
         let mut best = (usize::MAX, f32::INFINITY);
         let (mut g1, mut g2) = ((usize::MAX, f32::INFINITY), f32::INFINITY);
         for (j, (px, d)) in fb.pixels.iter().zip(&fb.descriptors).enumerate() {
+            let e2 = (px - pred).norm_squared();
+            if e2 > c2 {
+                continue;
+            }
             let dist = fa.descriptors[q].distance(d);
-            if (px - pred).norm_squared() <= r2 && dist < best.1 {
+            if e2 <= r2 && dist < best.1 {
                 best = (j, dist);
             }
             if dist < g1.1 {
