@@ -119,6 +119,8 @@ pub fn traverse_json(t: &TraverseLocalization, times: &[f64]) -> Value {
             let mut v = json!({
                 "stations": [l.stations.0, l.stations.1],
                 "source": if l.uses_images() { "wtls" } else { "telemetry" },
+                "telemetry_check": l.telemetry_check,
+                "fallback": l.fallback,
                 "T_A_B": pose_json(&l.T_A_B),
                 "covariance": mat6_json(&l.covariance),
                 "T_A_B_umeyama": pose_json(&l.T_A_B_umeyama),
