@@ -27,8 +27,10 @@
 //! | angle error, deg | 0.467 | 0.754 | 0.137 |
 //! | σ̂0, px | — | 0.190 | 0.194 |
 //!
-//! 2.8 s per station (1.7–2.2 s of it SIFT; the adjustment 0.05–0.2 s; `perf` of one
-//! station: SIFT 77 % — descriptors 40 %, detection 22 %, blur 11 % — matching 12 %).
+//! 1.3–2.8 s per station depending on the machine's load (1.33 s before and 1.36 s after the
+//! covariance work in back-to-back runs on a quiet machine; SIFT 1.3–2.2 s of it, the
+//! adjustment 0.05–0.2 s; `perf` of one station: SIFT 77 % — descriptors 40 %, detection
+//! 22 %, blur 11 % — matching 12 %).
 //! Localization over the 10-station traverses (45 legs): relative localization error 0.27 %
 //! (WTLS; 0.17–0.40 % per seed) vs 0.50 % (Umeyama). Covariance consistency, against χ²
 //! (95 % range of the mean of 45 draws in brackets): leg pose NEES 8.7 (χ²₆: 6 [5.0, 7.0];
@@ -36,7 +38,10 @@
 //! position part 5.1 (χ²₃); chained position NEES 4.7 (χ²₃: 3; 37/45 below 7.81); the
 //! proposed Navcam poses 4.4 (χ²₆). Before the leg covariance carried the shared block pose
 //! errors and the keypoint identity ([`station_localization`] step 4), the leg NEES was 15.1
-//! and the relative localization error 0.43 % / 1.14 %. 1.4–2.4 ms per leg for RANSAC +
+//! and the relative localization error 0.43 % / 1.14 %. The position part is still ~1.7×
+//! optimistic, mostly along the drive direction (errors 10–18 mm against σ 5–6 mm): a
+//! systematic part of the keypoint identity (the same blob seen obliquely from afar and
+//! nearly from above) that no independent error model carries. 1.4–2.4 ms per leg for RANSAC +
 //! WTLS + Umeyama + covariance. The Navcam ↔ Hazcam link is the weak part at 512 px: SIFT
 //! finds almost no correct matches across the 3–4× scale change, so BA+Geometry rarely has a
 //! datum.
