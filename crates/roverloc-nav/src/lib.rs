@@ -39,7 +39,7 @@
 //! proposed Navcam poses 4.4 (χ²₆). Before the leg covariance carried the shared block pose
 //! errors and the keypoint identity ([`station_localization`] step 4), the leg NEES was 15.1
 //! and the relative localization error 0.43 % / 1.14 %. The position part is still ~1.7×
-//! optimistic, mostly along the drive direction (errors 10–18 mm against σ 5–6 mm): a
+//! optimistic, mostly along the drive direction (errors 10–18 mm against σ 5–6 mm), probably a
 //! systematic part of the keypoint identity (the same blob seen obliquely from afar and
 //! nearly from above) that no independent error model carries. 1.4–2.4 ms per leg for RANSAC +
 //! WTLS + Umeyama + covariance. The Navcam ↔ Hazcam link is the weak part at 512 px: SIFT
