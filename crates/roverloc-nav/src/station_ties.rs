@@ -24,7 +24,8 @@
 //!    left-Navcam feature with a stereo partner is intersected in its own pair, projected into
 //!    the Hazcam at the approximate poses, and matched to the Hazcam feature within
 //!    [`TieOptions::guided_radius_px`] whose descriptor is nearest, if that distance is below
-//!    [`TieOptions::guided_ratio`] times the distance to the nearest other Hazcam feature.
+//!    [`TieOptions::guided_ratio`] times the distance to the nearest other Hazcam feature
+//!    within [`TieOptions::guided_context_px`] of the prediction.
 //! 4. Tracks by union–find ([`roverloc_image::tie_points`]); a track with two features of one
 //!    image is dropped.
 //! 5. Forward intersection of every track ([`roverloc_geom::triangulation`]) in normalized
@@ -183,8 +184,16 @@ pub struct TieOptions {
     /// Guided Navcam → Hazcam matching: search radius around the predicted pixel, pixels.
     pub guided_radius_px: f64,
     /// Guided matching: the best candidate's descriptor distance must be below this times the
-    /// distance to the nearest other feature of the image.
+    /// distance to the nearest other feature within [`TieOptions::guided_context_px`].
     pub guided_ratio: f32,
+    /// Guided matching: the ratio test compares with the features within this many pixels of
+    /// the predicted pixel (those a wrong match could come from given the pose errors);
+    /// `f64::INFINITY` (default): the whole image. Measured (`roverloc bench stations
+    /// --seeds 1,2,3,4,5 --stations 10`) with 48 px: the Hazcam enters the adjustment at
+    /// most stations and BA+Geometry runs on all seeds (δ 20 mm, 0.65°), but the proposed
+    /// method gets worse (δ 1.12 → 1.44 mm, 0.137 → 0.175°, pair-pose NEES 4.4 → 12.6): the
+    /// extra Navcam–Hazcam ties or the Hazcam prior are less accurate than they are weighted.
+    pub guided_context_px: f64,
     /// Image-point precision used for the intersection covariance, pixels.
     pub pixel_sigma_px: f64,
 }
@@ -209,6 +218,7 @@ impl Default for TieOptions {
             max_ties_per_link: 100,
             guided_radius_px: 8.0,
             guided_ratio: 0.9,
+            guided_context_px: f64::INFINITY,
             pixel_sigma_px: 0.2,
         }
     }
@@ -366,7 +376,8 @@ pub fn check_pair(
 
 /// Forward intersection of observations at the given `T_rover_cam` poses, with covariance
 /// (module doc, step 5). `pose_cov[i]` optionally adds the 6×6 covariance of the pose of
-/// image `i` (right perturbation of `T_cam_rover`).
+/// image `i` (right perturbation of `T_cam_rover`), each view's independently (for shared,
+/// correlated pose errors use [`intersect_with_shares`]).
 pub fn intersect(
     images: &[StationImage],
     T_rover_cam: &[Se3],
@@ -374,6 +385,27 @@ pub fn intersect(
     pixel_sigma_px: f64,
     pose_cov: Option<&[Option<nalgebra::Matrix6<f64>>]>,
 ) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    let views = intersection_views(images, T_rover_cam, observations, pixel_sigma_px)?;
+    let views: Vec<View> = views
+        .into_iter()
+        .map(|(i, v)| match pose_cov.and_then(|p| p[i]) {
+            Some(P) => v.with_pose_covariance(P),
+            None => v,
+        })
+        .collect();
+    let t = triangulate(&views, Method::Auto).ok()?;
+    (t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite()))
+        .then_some((t.p_world, t.covariance))
+}
+
+/// The views of a forward intersection: image index and view (normalized coordinates, the
+/// pixel covariance mapped through the model's Jacobian); `None` with fewer than two usable.
+fn intersection_views(
+    images: &[StationImage],
+    T_rover_cam: &[Se3],
+    observations: &[(usize, Vector2<f64>)],
+    pixel_sigma_px: f64,
+) -> Option<Vec<(usize, View)>> {
     let mut views = Vec::with_capacity(observations.len());
     for (i, px) in observations {
         let cam = &images[*i].camera;
@@ -386,18 +418,70 @@ pub fn intersect(
         let A = Matrix2::new(J[(0, 0)], J[(0, 1)], J[(1, 0)], J[(1, 1)]);
         let Ai = A.try_inverse()?;
         let cov = Ai * Ai.transpose() * (pixel_sigma_px * pixel_sigma_px);
-        let mut v = View::new(T_rover_cam[*i].inverse(), n, cov);
-        if let Some(Some(P)) = pose_cov.map(|p| p[*i]) {
-            v = v.with_pose_covariance(P);
-        }
-        views.push(v);
+        views.push((*i, View::new(T_rover_cam[*i].inverse(), n, cov)));
     }
-    if views.len() < 2 {
+    (views.len() >= 2).then_some(views)
+}
+
+/// A forward intersection that keeps the image-noise part of its covariance apart from the
+/// pose errors of the camera-pair blocks it was seen from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SharedIntersection {
+    /// The point, rover frame, metres.
+    pub p_rover: Vector3<f64>,
+    /// Covariance from image noise alone, m² (independent between points).
+    pub cov_pixel: Matrix3<f64>,
+    /// `(block, S_b)` per camera-pair block that saw the point (module doc of
+    /// [`crate::station_localization`], step 1): a pose error `δ_b` of block `b` (right
+    /// perturbation of its `T_cam_rover`) moves the point by `S_b [I, −[p]×] δ_b`, where
+    /// `S_b = (Σ_i H_i)⁻¹ Σ_{i∈b} H_i` is the block's share of the views' information `H_i`.
+    pub shares: Vec<(usize, Matrix3<f64>)>,
+}
+
+/// Forward intersection (as [`intersect`], without pose covariances) that also returns the
+/// first-order effect of each camera-pair block's pose error on the point: all views of a
+/// block move together, so the point moves with them (a point seen in one stereo pair only
+/// moves rigidly with that pair, `S_b = I`).
+pub fn intersect_with_shares(
+    setup: &StationSetup,
+    T_rover_cam: &[Se3],
+    observations: &[(usize, Vector2<f64>)],
+    pixel_sigma_px: f64,
+) -> Option<SharedIntersection> {
+    let views = intersection_views(&setup.images, T_rover_cam, observations, pixel_sigma_px)?;
+    let plain: Vec<View> = views.iter().map(|(_, v)| *v).collect();
+    let t = triangulate(&plain, Method::Auto).ok()?;
+    if !(t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let t = triangulate(&views, Method::Auto).ok()?;
-    (t.min_depth_m > 0.2 && t.covariance.iter().all(|v| v.is_finite()))
-        .then_some((t.p_world, t.covariance))
+    let p = t.p_world;
+    let mut per_block: BTreeMap<usize, Matrix3<f64>> = BTreeMap::new();
+    let mut total = Matrix3::zeros();
+    for (i, v) in &views {
+        let R = v.T_cam_world.r();
+        let q = v.T_cam_world.transform_point(&p);
+        // d(x/z, y/z)/dp_rover.
+        let D = nalgebra::Matrix2x3::new(
+            1.0 / q.z,
+            0.0,
+            -q.x / (q.z * q.z),
+            0.0,
+            1.0 / q.z,
+            -q.y / (q.z * q.z),
+        ) * R;
+        let H = D.transpose() * v.cov_obs.try_inverse()? * D;
+        *per_block
+            .entry(setup.block_of(*i))
+            .or_insert_with(Matrix3::zeros) += H;
+        total += H;
+    }
+    let ti = total.try_inverse()?;
+    let shares = per_block.into_iter().map(|(b, H)| (b, ti * H)).collect();
+    Some(SharedIntersection {
+        p_rover: p,
+        cov_pixel: t.covariance,
+        shares,
+    })
 }
 
 /// SIFT features of every image of a station (in parallel).
@@ -611,18 +695,24 @@ fn guided_matches(
     use roverloc_image::matching::MatchDescriptor;
     let T_b_rover = b.T_rover_cam.inverse();
     let r2 = opts.guided_radius_px * opts.guided_radius_px;
+    let c2 = opts.guided_context_px.max(opts.guided_radius_px).powi(2);
     let mut out: Vec<roverloc_image::matching::Match> = Vec::new();
     for (q, p) in pts.iter().enumerate() {
         let Some(p) = p else { continue };
         let Some(pred) = b.camera.project(&T_b_rover.transform_point(p)) else {
             continue;
         };
-        // Best candidate within the radius, and the two nearest descriptors overall.
+        // Best candidate within the radius, and the two nearest descriptors within the
+        // context radius (the features it could be confused with).
         let mut best = (usize::MAX, f32::INFINITY);
         let (mut g1, mut g2) = ((usize::MAX, f32::INFINITY), f32::INFINITY);
         for (j, (px, d)) in fb.pixels.iter().zip(&fb.descriptors).enumerate() {
+            let e2 = (px - pred).norm_squared();
+            if e2 > c2 {
+                continue;
+            }
             let dist = fa.descriptors[q].distance(d);
-            if (px - pred).norm_squared() <= r2 && dist < best.1 {
+            if e2 <= r2 && dist < best.1 {
                 best = (j, dist);
             }
             if dist < g1.1 {
