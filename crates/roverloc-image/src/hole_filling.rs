@@ -47,14 +47,9 @@ pub fn fill_holes(disp: &mut [f32], width: usize, occluded: impl Fn(usize) -> bo
         return holes;
     }
     // row_start[y]: the first hole of row y (holes are sorted by index).
-    let mut row_start = vec![0usize; height + 1];
-    let mut j = 0;
-    for (y, rs) in row_start.iter_mut().enumerate() {
-        while j < holes.len() && holes[j] < y * width {
-            j += 1;
-        }
-        *rs = j;
-    }
+    let row_start: Vec<usize> = (0..=height)
+        .map(|y| holes.partition_point(|&i| i < y * width))
+        .collect();
     // nearest[j * 8 + k]: nearest valid disparity from hole j looking against direction k.
     let mut nearest = vec![f32::NAN; holes.len() * DIRS.len()];
     let mut prev = vec![f32::NAN; width];
@@ -96,8 +91,8 @@ pub fn fill_holes(disp: &mut [f32], width: usize, occluded: impl Fn(usize) -> bo
     let mut filled = Vec::with_capacity(holes.len());
     for (jj, &i) in holes.iter().enumerate() {
         let near = &nearest[jj * DIRS.len()..(jj + 1) * DIRS.len()];
-        let (a, b) = (near[0], near[1]);
-        let v = if occluded(i) && (a.is_finite() || b.is_finite()) {
+        let (a, b, occ) = (near[0], near[1], occluded(i));
+        let v = if occ && (a.is_finite() || b.is_finite()) {
             // The background: the smaller of the nearest disparities left and right on the
             // row (directions 0 and 1).
             if !b.is_finite() || a < b { a } else { b }
@@ -105,19 +100,14 @@ pub fn fill_holes(disp: &mut [f32], width: usize, occluded: impl Fn(usize) -> bo
             let mut vals = [0f32; 8];
             let mut n = 0;
             for &v in near.iter().filter(|v| v.is_finite()) {
-                // Insertion into the sorted prefix (at most 8 values).
-                let mut k = n;
-                while k > 0 && vals[k - 1] > v {
-                    vals[k] = vals[k - 1];
-                    k -= 1;
-                }
-                vals[k] = v;
+                vals[n] = v;
                 n += 1;
             }
             if n == 0 {
                 continue;
             }
-            if occluded(i) {
+            vals[..n].sort_unstable_by(f32::total_cmp);
+            if occ {
                 // Neither row neighbour: the second lowest of all.
                 vals[1.min(n - 1)]
             } else {

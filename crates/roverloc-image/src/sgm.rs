@@ -356,10 +356,8 @@ impl SgmMatcher {
                 Costs::Reuse(cost),
             ));
         }
-        let mut map = post_process(out, w, h, opts);
-        map.searched_fraction =
-            ctx.layout.lim.iter().sum::<usize>() as f64 / (h * opts.max_disparity) as f64;
-        Ok(map)
+        let searched = ctx.layout.lim.iter().sum::<usize>() as f64 / (h * nd) as f64;
+        Ok(post_process(out, w, h, opts, searched))
     }
 }
 
@@ -399,13 +397,11 @@ fn coarse_row_limits(
     Ok((0..h)
         .map(|y| {
             let band = &row_max[(y / 2).saturating_sub(1)..(y / 2 + 2).min(ch)];
-            match band.iter().copied().collect::<Option<Vec<f32>>>() {
-                Some(v) => {
-                    let m = v.into_iter().fold(0.0f32, f32::max);
+            band.iter()
+                .try_fold(0.0f32, |m, v| v.map(|v| m.max(v)))
+                .map_or(nd, |m| {
                     ((2.0 * m).ceil() as usize + COARSE_MARGIN_PX + 1).min(nd)
-                }
-                None => nd,
-            }
+                })
         })
         .collect())
 }
@@ -480,7 +476,6 @@ struct Layout {
     lim: Vec<usize>,
     lanes: Vec<usize>,
     off: Vec<usize>,
-    w: usize,
 }
 
 impl Layout {
@@ -497,7 +492,6 @@ impl Layout {
             lim: lim.to_vec(),
             lanes,
             off,
-            w,
         }
     }
 
@@ -509,7 +503,6 @@ impl Layout {
     /// The volume range of pixel `(x, y)`.
     #[inline(always)]
     fn block(&self, x: usize, y: usize) -> std::ops::Range<usize> {
-        debug_assert!(x < self.w);
         let n = self.lanes[y];
         let o = self.off[y] + x * n;
         o..o + n
@@ -658,11 +651,11 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         PathRow::new(w, dp),
     ];
     let mut first = PathRow::new(w, dp); // zeros: the (missing) row before the first
-    let mut cbuf = vec![0u8; dp];
     let mut hprev = vec![0i16; s];
     let mut hcur = vec![0i16; s];
     hcur[0] = BIG;
     hcur[dp + 1] = BIG;
+    let mut cbuf = vec![0u8; dp];
     let mut total = vec![0u16; dp];
     let mut rkey = vec![u32::MAX; w];
     let xstep: isize = if down { 1 } else { -1 };
@@ -846,7 +839,13 @@ fn wta_pixel(
 }
 
 /// Median, left–right check, speckles, holes (module docs).
-fn post_process(raw: Raw, w: usize, h: usize, opts: &SgmOptions) -> DisparityMap {
+fn post_process(
+    raw: Raw,
+    w: usize,
+    h: usize,
+    opts: &SgmOptions,
+    searched_fraction: f64,
+) -> DisparityMap {
     let Raw {
         mut disp,
         mut sigma,
@@ -910,7 +909,7 @@ fn post_process(raw: Raw, w: usize, h: usize, opts: &SgmOptions) -> DisparityMap
         sigma: img(sigma),
         confidence: img(conf),
         status: Image::from_vec(wu, hu, status).expect("size checked"),
-        searched_fraction: 1.0,
+        searched_fraction,
     }
 }
 
@@ -984,7 +983,8 @@ fn median3(a: f32, b: f32, c: f32) -> f32 {
 }
 
 /// Median of the finite values of the 3 × 3 window at `(x, y)` (clipped at the borders;
-/// the upper median of an even count), by the exchange network when all nine are there.
+/// the upper median of an even count). [`median3x3`] calls it only where fewer than nine
+/// are there.
 fn median_of_finite(d: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
     let mut v = [0f32; 9];
     let mut k = 0;
@@ -997,47 +997,9 @@ fn median_of_finite(d: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
             }
         }
     }
-    if k == 9 {
-        median9(v)
-    } else {
-        let s = &mut v[..k];
-        s.sort_unstable_by(f32::total_cmp);
-        s[k / 2]
-    }
-}
-
-/// Median of 9 finite values by the 19-exchange network of Paeth (Graphics Gems, 1990).
-#[inline]
-fn median9(mut p: [f32; 9]) -> f32 {
-    let mut s = |a: usize, b: usize| {
-        let (x, y) = (p[a], p[b]);
-        p[a] = x.min(y);
-        p[b] = x.max(y);
-    };
-    for (a, b) in [
-        (1, 2),
-        (4, 5),
-        (7, 8),
-        (0, 1),
-        (3, 4),
-        (6, 7),
-        (1, 2),
-        (4, 5),
-        (7, 8),
-        (0, 3),
-        (5, 8),
-        (4, 7),
-        (3, 6),
-        (1, 4),
-        (2, 5),
-        (4, 7),
-        (4, 2),
-        (6, 4),
-        (4, 2),
-    ] {
-        s(a, b);
-    }
-    p[4]
+    let s = &mut v[..k];
+    s.sort_unstable_by(f32::total_cmp);
+    s[k / 2]
 }
 
 // Path costs stay below the sentinels and four of them fit in an i16.
@@ -1046,6 +1008,41 @@ const _: () = assert!(CENSUS_MAX_COST as i16 + 2000 < BIG);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Median of 9 finite values by the 19-exchange network of Paeth (Graphics Gems, 1990): a
+    /// second reference for the full windows of [`median3x3`].
+    fn median9(mut p: [f32; 9]) -> f32 {
+        let mut s = |a: usize, b: usize| {
+            let (x, y) = (p[a], p[b]);
+            p[a] = x.min(y);
+            p[b] = x.max(y);
+        };
+        for (a, b) in [
+            (1, 2),
+            (4, 5),
+            (7, 8),
+            (0, 1),
+            (3, 4),
+            (6, 7),
+            (1, 2),
+            (4, 5),
+            (7, 8),
+            (0, 3),
+            (5, 8),
+            (4, 7),
+            (3, 6),
+            (1, 4),
+            (2, 5),
+            (4, 7),
+            (4, 2),
+            (6, 4),
+            (4, 2),
+        ] {
+            s(a, b);
+        }
+        p[4]
+    }
+
     use crate::synthetic::Texture;
 
     /// A rectified pair of `w × h` whose true disparity at left pixel `(x, y)` is `d(x, y)`.
@@ -1291,6 +1288,9 @@ mod tests {
                                 v.push(d[yy * w + xx]);
                             }
                         }
+                    }
+                    if let Ok(nine) = <[f32; 9]>::try_from(v.as_slice()) {
+                        assert_eq!(got[i], median9(nine));
                     }
                     v.sort_by(f32::total_cmp);
                     assert_eq!(got[i], v[v.len() / 2], "({x}, {y}) of {w} x {h}");

@@ -403,7 +403,7 @@ fn solve_leg<R: LocalizationInput>(
         viewpoint_rover: rb.frame_pivot_rover(),
     };
     let l = localize_stations(&side_a, &side_b, lopts).map_err(|e| e.to_string())?;
-    let mut C = l.covariance;
+    let mut C = l.leg.covariance;
     if ca.is_none() {
         C += frame_covariance_of(&l.T_A_B, ra, true);
     }
@@ -503,13 +503,15 @@ pub fn localize_traverse<R: LocalizationInput>(
                 let to = |m: &Matrix6<f64>| DMatrix::from_fn(6, 6, |i, j| m[(i, j)]);
                 let Ad = to(&l.T_A_B.inverse().adjoint());
                 let mut m = &Ad * to(&out.covariance[k]) * Ad.transpose() + to(C);
-                if X.ncols() > 0 && X.ncols() == l.sensitivity_a.ncols() {
-                    let cross = &Ad * &X * l.sensitivity_a.transpose();
+                if X.ncols() > 0 && X.ncols() == l.leg.sensitivity_a.ncols() {
+                    let cross = &Ad * &X * l.leg.sensitivity_a.transpose();
                     m += &cross + cross.transpose();
                 }
                 let Cn = Matrix6::from_fn(|i, j| 0.5 * (m[(i, j)] + m[(j, i)]));
                 let Xn = match rb.block_covariance() {
-                    Some(Cb) if l.sensitivity_b.ncols() == Cb.nrows() => &l.sensitivity_b * Cb,
+                    Some(Cb) if l.leg.sensitivity_b.ncols() == Cb.nrows() => {
+                        &l.leg.sensitivity_b * Cb
+                    }
                     _ => DMatrix::zeros(6, 0),
                 };
                 (l.T_A_B, *C, l.T_A_B_umeyama, Cn, Xn)

@@ -246,22 +246,9 @@ impl Default for LocalizeOptions {
 pub struct StationLocalization {
     /// `T_rover(A)_rover(B)` from WTLS (scale dropped).
     pub T_A_B: Se3,
-    /// Its 6×6 covariance (right tangent `[ρ; φ]`): image noise of both stations' points
-    /// plus the pose errors of their camera-pair blocks (module doc, step 4).
-    pub covariance: Matrix6<f64>,
-    /// The image-noise part of `covariance` (independent between legs).
-    pub covariance_pixel: Matrix6<f64>,
-    /// `∂ξ/∂δ_A`: the effect of station A's block pose errors (6·blocks, the order of its
-    /// [`crate::block_adjustment::Adjustment::block_covariance`]) on the leg; 0 columns without
-    /// that covariance.
-    pub sensitivity_a: DMatrix<f64>,
-    /// `∂ξ/∂δ_B`, the same for station B.
-    pub sensitivity_b: DMatrix<f64>,
-    /// Estimated angular σ of the keypoint identity between the stations, radians
-    /// ([`leg_covariance`]).
-    pub identity_sigma_rad: f64,
-    /// Estimated factor on the points' image-noise variance ([`leg_covariance`]).
-    pub pixel_variance_factor: f64,
+    /// Its covariance and the parts it is made of (module doc, step 4): image noise of both
+    /// stations' points plus the pose errors of their camera-pair blocks.
+    pub leg: LegCovariance,
     /// WTLS scale (1 for a consistent metric reconstruction).
     pub scale: f64,
     /// The 7×7 WTLS covariance `[t, δθ, s]`.
@@ -465,12 +452,7 @@ pub fn localize_stations(
         .ok_or_else(|| NavError::Similarity("the leg's normal matrix is singular".into()))?;
     Ok(StationLocalization {
         T_A_B,
-        covariance: lc.covariance,
-        covariance_pixel: lc.pixel,
-        sensitivity_a: lc.sensitivity_a,
-        sensitivity_b: lc.sensitivity_b,
-        identity_sigma_rad: lc.identity_sigma_rad,
-        pixel_variance_factor: lc.pixel_variance_factor,
+        leg: lc,
         scale: w.scale,
         similarity_covariance: C7,
         variance_factor: w.variance_factor,
@@ -844,7 +826,7 @@ mod tests {
             assert!(l.inliers >= 40 && l.inliers <= 50, "{}", l.inliers);
             let e = (l.T_A_B.translation - truth.translation).norm();
             assert!(e < 0.02, "seed {seed}: {e}");
-            nees.push(pose_nees(&l.T_A_B, &l.covariance, &truth).unwrap());
+            nees.push(pose_nees(&l.T_A_B, &l.leg.covariance, &truth).unwrap());
         }
         let mean = nees.iter().sum::<f64>() / nees.len() as f64;
         // χ²(6) has mean 6; 20 draws: the mean lies within about ±2.5 of it.
@@ -936,9 +918,9 @@ mod tests {
             };
             let l = localize_stations(&side(&a), &side(&b), &opts).unwrap();
             assert!(l.inliers >= 70, "{}", l.inliers);
-            with.push(pose_nees(&l.T_A_B, &l.covariance, &truth).unwrap());
+            with.push(pose_nees(&l.T_A_B, &l.leg.covariance, &truth).unwrap());
             let l = localize(&a, &b, &opts).unwrap();
-            without.push(pose_nees(&l.T_A_B, &l.covariance, &truth).unwrap());
+            without.push(pose_nees(&l.T_A_B, &l.leg.covariance, &truth).unwrap());
         }
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         // χ²₆: mean 6; 40 draws put the mean within about ±1.7 (95 %).

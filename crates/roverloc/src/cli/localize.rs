@@ -129,8 +129,8 @@ pub fn traverse_json(t: &TraverseLocalization, times: &[f64]) -> Value {
                 Ok(x) => {
                     v["matches"] = json!(x.matches);
                     v["guided"] = json!(x.guided);
-                    v["identity_sigma_deg"] = json!(x.identity_sigma_rad.to_degrees());
-                    v["pixel_variance_factor"] = json!(x.pixel_variance_factor);
+                    v["identity_sigma_deg"] = json!(x.leg.identity_sigma_rad.to_degrees());
+                    v["pixel_variance_factor"] = json!(x.leg.pixel_variance_factor);
                     v["inliers"] = json!(x.inliers);
                     v["scale"] = json!(x.scale);
                     v["variance_factor"] = json!(x.variance_factor);

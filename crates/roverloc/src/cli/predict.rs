@@ -262,6 +262,11 @@ fn parse_from(s: &str) -> Result<(f64, f64, f64)> {
     Ok((v[0], v[1], v[2].to_radians()))
 }
 
+/// Where [`load_limits`] takes the limits from, for the outputs.
+pub fn limits_source(path: Option<&Path>) -> String {
+    path.map_or("default limits".into(), |p| p.display().to_string())
+}
+
 pub fn load_limits(path: Option<&Path>) -> Result<Limits> {
     let Some(p) = path else {
         return Ok(Limits::default());
@@ -496,10 +501,7 @@ fn run_search(
 ) -> Result<ExitCode> {
     let req = SiteSearchRequest {
         limits: load_limits(args.limits.as_deref())?,
-        limits_source: args
-            .limits
-            .as_ref()
-            .map_or("default limits".into(), |p| p.display().to_string()),
+        limits_source: limits_source(args.limits.as_deref()),
         start: parse_from(from)?,
         model: args.model,
         top_k: args.top_k,

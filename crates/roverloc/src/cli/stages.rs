@@ -51,7 +51,7 @@ use serde_json::{Value, json};
 use super::localize::{evaluate_traverse, traverse_json, tum};
 use super::mission::{Anchor, Mission};
 use super::output::write_atomic;
-use super::predict::{SiteSearchRequest, load_limits, site_search};
+use super::predict::{SiteSearchRequest, limits_source, load_limits, site_search};
 use super::runner::{Fingerprint, Outcome, Output, Runner, Unit, read_cbor, read_json};
 use super::station::{station_json, tie_points_csv};
 use super::terrain::{product_files, terrain_json};
@@ -407,10 +407,7 @@ fn predict(
         let (yaw, _, _) = ypr_from_rotation(&T_world_rover.r());
         let req = SiteSearchRequest {
             limits: load_limits(p.limits.as_deref())?,
-            limits_source: p
-                .limits
-                .as_ref()
-                .map_or("default limits".into(), |l| l.display().to_string()),
+            limits_source: limits_source(p.limits.as_deref()),
             start: (
                 T_world_rover.translation.x,
                 T_world_rover.translation.y,

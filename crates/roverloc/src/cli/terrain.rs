@@ -25,7 +25,6 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use roverloc_data::{find_dataset_root, load_station_dir};
-use roverloc_image::sgm::SgmOptions;
 use roverloc_nav::pipeline::process_station;
 use roverloc_nav::terrain::{
     BandError, DEFAULT_BANDS, StationTerrain, TerrainOptions, station_terrain, terrain_errors,
@@ -331,7 +330,7 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
     } else {
         None
     };
-    let opts = TerrainOptions {
+    let mut opts = TerrainOptions {
         cell_m: args.cell_m,
         half_size_m: args.half_size_m,
         max_range_m: args.half_size_m,
@@ -349,12 +348,9 @@ pub fn run(args: &TerrainArgs) -> Result<ExitCode> {
             fill_radius_cells: args.fill_radius_cells,
             ..GridOptions::default()
         },
-        sgm: SgmOptions {
-            coarse_row_limits: !args.full_range,
-            ..TerrainOptions::default().sgm
-        },
         ..TerrainOptions::default()
     };
+    opts.sgm.coarse_row_limits = !args.full_range;
     let t = station_terrain(
         &input.station,
         &input.rig,
