@@ -95,6 +95,8 @@ enum BenchCommand {
     Pnp(cli::bench_pnp::BenchPnpArgs),
     /// Image matching on rendered simulator images, scored against true correspondences.
     MatchSim(cli::bench_match_sim::BenchMatchSimArgs),
+    /// Curiosity Navcam drive frames: 5-point relative rotation against the onboard attitude.
+    MslRotation(cli::bench_msl_rotation::BenchMslRotationArgs),
     /// Attitude prediction against the simulator's settled attitude, and site-search speed.
     Predict(cli::bench_predict::BenchPredictArgs),
     /// Semi-global matching timed on the stereo benchmark pairs; maps for score_dir.py.
@@ -121,6 +123,7 @@ fn main() -> ExitCode {
         Command::Rig(args) => cli::rig::run(args),
         Command::Bench(BenchCommand::Pnp(args)) => cli::bench_pnp::run(args),
         Command::Bench(BenchCommand::MatchSim(args)) => cli::bench_match_sim::run(args),
+        Command::Bench(BenchCommand::MslRotation(args)) => cli::bench_msl_rotation::run(args),
         Command::Bench(BenchCommand::Predict(args)) => cli::bench_predict::run(args),
         Command::Predict(args) => cli::predict::run(args),
         Command::Sim(args) => cli::sim::run(args),

@@ -39,7 +39,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::cahv::ImageWindow;
 use super::{Cahv, Cahvor, Cahvore, CahvoreType, Camera, CameraError, ParseProblem};
@@ -222,6 +222,88 @@ fn parse_list(text: &str, n: usize) -> Result<Vec<f64>, ParseProblem> {
 
 fn vec3(v: &[f64]) -> Vector3<f64> {
     Vector3::new(v[0], v[1], v[2])
+}
+
+/// The state of one coordinate frame in a PDS3 label (a `*_COORD_SYSTEM_PARMS` group of the
+/// MSL / MER / M2020 labels, MIPL conventions): where the frame sits in its reference frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PdsFrameState {
+    /// `COORDINATE_SYSTEM_NAME`, e.g. `ROVER_NAV_FRAME`.
+    pub name: String,
+    /// `REFERENCE_COORD_SYSTEM_NAME`, e.g. `SITE_FRAME`.
+    pub reference: String,
+    /// `ORIGIN_OFFSET_VECTOR`: the frame's origin in the reference frame (metres).
+    pub offset: Vector3<f64>,
+    /// `ORIGIN_ROTATION_QUATERNION` `(s, x, y, z)` as `R_reference_frame`: it maps vectors
+    /// given in the frame into the reference frame (the MIPL definition).
+    pub rotation: UnitQuaternion<f64>,
+}
+
+/// Reads the state of frame `name` (e.g. `ROVER_NAV_FRAME`) from a PDS3 label file.
+///
+/// # Errors
+/// As [`read_pds_label`]; [`CameraError::MissingField`] when no group describes the frame.
+pub fn read_pds_frame(path: &Path, name: &str) -> Result<PdsFrameState, CameraError> {
+    let bytes = std::fs::read(path).map_err(|source| CameraError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_pds_frame(&String::from_utf8_lossy(&bytes), path, name)
+}
+
+/// Parses the state of frame `name` from PDS3 label text (the first top-level group whose
+/// `COORDINATE_SYSTEM_NAME` is `name`); `path` is used in errors only.
+///
+/// # Errors
+/// As [`read_pds_frame`].
+pub fn parse_pds_frame(text: &str, path: &Path, name: &str) -> Result<PdsFrameState, CameraError> {
+    let statements = parse_odl(text, path)?;
+    let unquote = |v: &str| v.trim().trim_matches('"').to_string();
+    let group = statements
+        .iter()
+        .find(|st| {
+            st.scope.len() == 1 && st.key == "COORDINATE_SYSTEM_NAME" && unquote(&st.value) == name
+        })
+        .map(|st| st.scope[0].clone())
+        .ok_or_else(|| CameraError::MissingField {
+            path: path.to_path_buf(),
+            field: format!("a group with COORDINATE_SYSTEM_NAME = \"{name}\""),
+        })?;
+    let field = |key: &str| {
+        statements
+            .iter()
+            .find(|st| st.scope.len() == 1 && st.scope[0] == group && st.key == key)
+            .ok_or_else(|| CameraError::MissingField {
+                path: path.to_path_buf(),
+                field: format!("{group}.{key}"),
+            })
+    };
+    let list = |key: &str, n: usize| -> Result<Vec<f64>, CameraError> {
+        let st = field(key)?;
+        parse_list(&st.value, n).map_err(|problem| parse_error(path, st.line, key, problem))
+    };
+    let offset = vec3(&list("ORIGIN_OFFSET_VECTOR", 3)?);
+    let q = list("ORIGIN_ROTATION_QUATERNION", 4)?;
+    let quaternion = Quaternion::new(q[0], q[1], q[2], q[3]);
+    let norm = quaternion.norm();
+    if !(norm - 1.0).abs().is_finite() || (norm - 1.0).abs() > 1e-3 {
+        let st = field("ORIGIN_ROTATION_QUATERNION")?;
+        return Err(parse_error(
+            path,
+            st.line,
+            "ORIGIN_ROTATION_QUATERNION",
+            ParseProblem::Malformed {
+                expected: "a unit quaternion (s, x, y, z)",
+            },
+        ));
+    }
+    let reference = field("REFERENCE_COORD_SYSTEM_NAME").map(|st| unquote(&st.value))?;
+    Ok(PdsFrameState {
+        name: name.to_string(),
+        reference,
+        offset,
+        rotation: UnitQuaternion::from_quaternion(quaternion),
+    })
 }
 
 /// Reads the camera model of a PDS3 label file (detached `.LBL` or attached label).

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use nalgebra::Vector2;
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 use super::*;
 use crate::camera::linearize::{Coverage, LinearizeOptions};
@@ -338,4 +338,59 @@ fn real_m20_metadata_round_trip() {
         );
         assert!((k.hs - 2958.0).abs() < 30.0, "{name}: {k:?}");
     }
+}
+
+/// The rover-frame group of an MSL label (trimmed), and a site group after it.
+const MSL_FRAMES: &str = r#"PDS_VERSION_ID                    = PDS3
+GROUP                             = ROVER_COORD_SYSTEM_PARMS
+  COORDINATE_SYSTEM_NAME          = "ROVER_NAV_FRAME"
+  ORIGIN_OFFSET_VECTOR            = (-54.2933,-14.2779,-0.605081)
+  ORIGIN_ROTATION_QUATERNION      = (0.994417,0.0430043,-0.0164292,
+                                     0.094946)
+  REFERENCE_COORD_SYSTEM_NAME     = "SITE_FRAME"
+END_GROUP                         = ROVER_COORD_SYSTEM_PARMS
+GROUP                             = SITE_COORD_SYSTEM_PARMS
+  COORDINATE_SYSTEM_NAME          = "SITE_FRAME"
+  ORIGIN_OFFSET_VECTOR            = (-160.251,-227.231,0.527351)
+  ORIGIN_ROTATION_QUATERNION      = (1.0,0.0,0.0,0.0)
+  REFERENCE_COORD_SYSTEM_NAME     = "SITE_FRAME"
+END_GROUP                         = SITE_COORD_SYSTEM_PARMS
+END
+"#;
+
+#[test]
+fn parses_frame_states() {
+    let p = Path::new("x.LBL");
+    let rover = parse_pds_frame(MSL_FRAMES, p, "ROVER_NAV_FRAME").unwrap();
+    assert_eq!(rover.reference, "SITE_FRAME");
+    assert_eq!(rover.offset, Vector3::new(-54.2933, -14.2779, -0.605081));
+    let q = rover.rotation.quaternion();
+    assert!((q.w - 0.994417).abs() < 1e-5 && (q.k - 0.094946).abs() < 1e-5);
+    // R_site_rover maps the rover's x axis: a yaw of 2·atan2(0.095, 0.994) ≈ 10.9° east of
+    // site north, a few degrees of pitch and roll.
+    let (roll, pitch, yaw) = rover.rotation.euler_angles();
+    assert!(
+        (yaw.to_degrees() - 10.9).abs() < 0.3,
+        "yaw {}",
+        yaw.to_degrees()
+    );
+    assert!(roll.abs() < 0.1 && pitch.abs() < 0.1);
+    let site = parse_pds_frame(MSL_FRAMES, p, "SITE_FRAME").unwrap();
+    assert_eq!(site.rotation, UnitQuaternion::identity());
+}
+
+#[test]
+fn frame_errors_name_the_field() {
+    let p = Path::new("x.LBL");
+    let missing = parse_pds_frame(MSL_FRAMES, p, "RSM_HEAD_FRAME").unwrap_err();
+    assert!(missing.to_string().contains("RSM_HEAD_FRAME"), "{missing}");
+    let short = MSL_FRAMES.replace("(1.0,0.0,0.0,0.0)", "(1.0,0.0,0.0)");
+    let e = parse_pds_frame(&short, p, "SITE_FRAME").unwrap_err();
+    assert!(e.to_string().contains("ORIGIN_ROTATION_QUATERNION"), "{e}");
+    let not_unit = MSL_FRAMES.replace("(1.0,0.0,0.0,0.0)", "(2.0,0.0,0.0,0.0)");
+    let e = parse_pds_frame(&not_unit, p, "SITE_FRAME").unwrap_err();
+    assert!(e.to_string().contains("unit quaternion"), "{e}");
+    let no_ref = MSL_FRAMES.replace("  REFERENCE_COORD_SYSTEM_NAME     = \"SITE_FRAME\"\nEND_GROUP                         = ROVER", "END_GROUP                         = ROVER");
+    let e = parse_pds_frame(&no_ref, p, "ROVER_NAV_FRAME").unwrap_err();
+    assert!(e.to_string().contains("REFERENCE_COORD_SYSTEM_NAME"), "{e}");
 }
