@@ -38,6 +38,24 @@
 //!    station knows the identity error; on the simulator's 512-px stations it is 0.05–0.11°
 //!    (about 0.5–1 px), 3–6× the image noise, and treating the points as independent with
 //!    image noise alone made the leg covariance ~2.5× optimistic (NEES 15 for χ²₆).
+//!    Last, a *range error common to all points of a station*: every point moves by `c r²`
+//!    along its ray from the station's viewpoint, one `c` per station, as a disparity offset
+//!    `Δd = c f b` shared by its stereo pairs would move it (stereo calibration on a real
+//!    rover). It averages down over no number of points and leaves almost nothing in the
+//!    residuals (a similarity with a free scale absorbs most of it), so it is not estimated
+//!    from them: its σ is [`LocalizeOptions::common_range_sigma_per_m`], added through the
+//!    leg's sensitivity to each station's `c`. Measured on the simulator (`roverloc bench
+//!    stations --seeds 1,2,3,4,5 --stations 10`, 45 legs; station points corrected to the
+//!    true camera poses, so the block pose errors are removed, and compared with the true
+//!    relative pose): each point's remaining error matched its independent model (normalised
+//!    squares 0.9 along the ray, 1.2 and 0.8 across), and the block part of the leg error
+//!    matched its covariance (NEES 6.2 for χ²₆), but the independent part of the leg error
+//!    was 1.6× its covariance (NEES 9.7; along-track 2.6× — the leg position NEES was 5.1
+//!    for χ²₃), from a small correlation (≈ 0.01) of the points' along-ray errors, shared by
+//!    all pairs of a station (a per-pair `c` explains far less); a fit of `c r²` to the
+//!    true residuals of each leg gives `c` ≈ 4.5·10⁻⁴ /m RMS (mean 1.7·10⁻⁴ /m, and
+//!    partly common to the two stations of a leg, which the model leaves out: it takes the
+//!    stations' `c` as independent).
 //! 5. Chaining: `T_world_k = T_world_{k−1} · T_{k−1,k}` with the right-tangent covariance
 //!    `Σ_k = Ad(T_step⁻¹) Σ_{k−1} Ad(T_step⁻¹)ᵀ + Σ_step` ([`chain`]), plus in
 //!    [`crate::pipeline::localize_traverse`] the cross terms of the block errors that two
@@ -59,6 +77,10 @@ use roverloc_image::sift::Descriptor;
 use crate::NavError;
 use crate::block_adjustment::Adjustment;
 use crate::station_ties::{CameraRole, StationSetup, StationTies, intersect_with_shares};
+
+/// Default [`LocalizeOptions::common_range_sigma_per_m`]: measured on the simulator's 512-px
+/// stations (module doc, step 4), about a 0.05-px disparity offset at `f b` ≈ 160 px·m.
+pub const COMMON_RANGE_SIGMA_PER_M: f64 = 4.0e-4;
 
 /// A terrain point of one station, in its rover frame.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -180,6 +202,12 @@ pub struct LocalizeOptions {
     /// squared Mahalanobis distance (under the sum of both covariances) is not trusted
     /// (χ²₆ at 99.9 %: 22.46); `f64::INFINITY` turns the check off.
     pub telemetry_gate_chi2: f64,
+    /// σ of a range error common to all points of a station (module doc, step 4): each
+    /// point moves by `c r²` along its ray from the station's viewpoint, with one `c`
+    /// (1/m) per station — what a disparity offset `Δd` shared by the station's stereo
+    /// pairs does (`c = Δd / (f b)`, focal length `f` in pixels, baseline `b`). 0 leaves it
+    /// out.
+    pub common_range_sigma_per_m: f64,
 }
 
 /// Stated 1-σ precision of the telemetered relative pose `T_rover(A)_rover(B)` between two
@@ -237,6 +265,7 @@ impl Default for LocalizeOptions {
             guided_only: false,
             telemetry: TelemetryUncertainty::default(),
             telemetry_gate_chi2: 22.46,
+            common_range_sigma_per_m: COMMON_RANGE_SIGMA_PER_M,
         }
     }
 }
@@ -263,6 +292,8 @@ pub struct StationLocalization {
     pub guided: bool,
     /// RANSAC inliers.
     pub inliers: usize,
+    /// The inlier matches: indices into A's and B's station points.
+    pub inlier_matches: Vec<(usize, usize)>,
     /// Seconds of the similarity stage (RANSAC + WTLS + Umeyama).
     pub time_similarity_s: f64,
     /// Seconds of the descriptor matching.
@@ -374,8 +405,10 @@ pub fn localize_stations(
 ) -> Result<StationLocalization, NavError> {
     let (a, b) = (sa.points, sb.points);
     let near = |p: &StationPoint| p.p_rover.norm() <= opts.max_range_m;
-    let a: Vec<&StationPoint> = a.iter().filter(|p| near(p)).collect();
-    let b: Vec<&StationPoint> = b.iter().filter(|p| near(p)).collect();
+    let ia: Vec<usize> = (0..a.len()).filter(|&i| near(&a[i])).collect();
+    let ib: Vec<usize> = (0..b.len()).filter(|&i| near(&b[i])).collect();
+    let a: Vec<&StationPoint> = ia.iter().map(|&i| &a[i]).collect();
+    let b: Vec<&StationPoint> = ib.iter().map(|&i| &b[i]).collect();
     let tm = std::time::Instant::now();
     let da: Vec<Descriptor> = a.iter().map(|p| p.descriptor).collect();
     let db: Vec<Descriptor> = b.iter().map(|p| p.descriptor).collect();
@@ -448,8 +481,14 @@ pub fn localize_stations(
     let T_A_B = Se3::new(w.rotation, w.translation);
     let inl_a: Vec<&StationPoint> = idx.iter().map(|&i| a[m[i].query]).collect();
     let inl_b: Vec<&StationPoint> = idx.iter().map(|&i| b[m[i].train]).collect();
-    let lc = leg_covariance(&T_A_B, w.scale, (&inl_a, sa), (&inl_b, sb))
-        .ok_or_else(|| NavError::Similarity("the leg's normal matrix is singular".into()))?;
+    let lc = leg_covariance(
+        &T_A_B,
+        w.scale,
+        (&inl_a, sa),
+        (&inl_b, sb),
+        opts.common_range_sigma_per_m,
+    )
+    .ok_or_else(|| NavError::Similarity("the leg's normal matrix is singular".into()))?;
     Ok(StationLocalization {
         T_A_B,
         leg: lc,
@@ -460,6 +499,10 @@ pub fn localize_stations(
         matches: m.len(),
         guided,
         inliers: idx.len(),
+        inlier_matches: idx
+            .iter()
+            .map(|&i| (ia[m[i].query], ib[m[i].train]))
+            .collect(),
         time_similarity_s,
         time_matching_s,
     })
@@ -490,6 +533,16 @@ pub struct LegCovariance {
     pub identity_sigma_rad: f64,
     /// Estimated factor on the image-noise variance (≥ 1).
     pub pixel_variance_factor: f64,
+    /// The part of [`LegCovariance::covariance`] from the range errors common to all points
+    /// of each station ([`LocalizeOptions::common_range_sigma_per_m`]).
+    pub common_range: Matrix6<f64>,
+}
+
+/// The displacement `r² v = r d` of a point by a unit (1/m) common range error `c` (module
+/// doc, step 4): along its ray `d = p − viewpoint` (`r = |d|`, `v = d / r`).
+fn common_range_shift(p: &Vector3<f64>, viewpoint: &Vector3<f64>) -> Vector3<f64> {
+    let d = p - viewpoint;
+    d * d.norm()
 }
 
 /// Covariance of a unit (1 rad) angular displacement of a point seen from `viewpoint`:
@@ -514,12 +567,16 @@ fn lateral_unit(p: &Vector3<f64>, viewpoint: &Vector3<f64>) -> Matrix3<f64> {
 /// components of the residuals (Förstner's iterated estimator, redundancy `3n − 7`; the
 /// block pose errors leave almost nothing in the residuals of a similarity and are not
 /// counted). A side without its block covariance `C` uses its points' marginal covariances
-/// as independent. `None` when the normal matrix is singular.
+/// as independent. Each station's common range error (σ `common_range_sigma_per_m`, a
+/// point moving by `c r²` along its ray from the side's viewpoint) adds
+/// `σ_c² N⁻¹ m mᵀ N⁻¹` with `m = Σ_i J_iᵀ W_i r_i d_i` (A) or `−Σ_i J_iᵀ W_i s R r_i d_i`
+/// (B). `None` when the normal matrix is singular.
 pub fn leg_covariance(
     T_A_B: &Se3,
     scale: f64,
     (a, side_a): (&[&StationPoint], &Side),
     (b, side_b): (&[&StationPoint], &Side),
+    common_range_sigma_per_m: f64,
 ) -> Option<LegCovariance> {
     type M7 = SMatrix<f64, 7, 7>;
     let (block_a, block_b) = (side_a.block_covariance, side_b.block_covariance);
@@ -538,6 +595,8 @@ pub fn leg_covariance(
     let mut N = M7::zeros();
     let mut Ma = DMatrix::<f64>::zeros(7, na);
     let mut Mb = DMatrix::<f64>::zeros(7, nb);
+    // Sensitivities to each station's common range error c (a point moves by c r² v).
+    let (mut ra, mut rb) = (SMatrix::<f64, 7, 1>::zeros(), SMatrix::<f64, 7, 1>::zeros());
     for (pa, pb) in a.iter().zip(b) {
         let J = jacobian(&R, scale, &pb.p_rover);
         let W = (pa.cov_rover + R * pb.cov_rover * R.transpose() * s2).try_inverse()?;
@@ -569,6 +628,8 @@ pub fn leg_covariance(
         let JWd = DMatrix::from_fn(7, 3, |i, j| JW[(i, j)]);
         Ma += &JWd * &Ua;
         Mb += &JWd * &Ub;
+        ra += JW * common_range_shift(&pa.p_rover, &side_a.viewpoint_rover);
+        rb -= JW * (R * common_range_shift(&pb.p_rover, &side_b.viewpoint_rover) * scale);
         rows.push(Row {
             JW,
             pix: pix_a + R * pix_b * R.transpose() * s2,
@@ -635,7 +696,9 @@ pub fn leg_covariance(
         P += r.JW * (r.pix * k + r.unit * var_id) * r.JW.transpose();
     }
     let pix = Ni * P * Ni;
-    let mut total = DMatrix::from_fn(7, 7, |i, j| pix[(i, j)]);
+    let (ga, gb) = (Ni * ra, Ni * rb);
+    let range = (ga * ga.transpose() + gb * gb.transpose()) * common_range_sigma_per_m.powi(2);
+    let mut total = DMatrix::from_fn(7, 7, |i, j| pix[(i, j)] + range[(i, j)]);
     if let Some(C) = block_a {
         total += &Sa * C * Sa.transpose();
     }
@@ -653,6 +716,7 @@ pub fn leg_covariance(
         sensitivity_b: Sb.rows(0, 6).into_owned(),
         identity_sigma_rad: var_id.sqrt(),
         pixel_variance_factor: k,
+        common_range: six(&DMatrix::from_fn(7, 7, |i, j| range[(i, j)])),
     })
 }
 
@@ -822,7 +886,11 @@ mod tests {
         let mut nees = vec![];
         for seed in 0..20 {
             let (a, b, truth) = points(seed, 60);
-            let l = localize(&a, &b, &LocalizeOptions::default()).unwrap();
+            let opts = LocalizeOptions {
+                common_range_sigma_per_m: 0.0,
+                ..LocalizeOptions::default()
+            };
+            let l = localize(&a, &b, &opts).unwrap();
             assert!(l.inliers >= 40 && l.inliers <= 50, "{}", l.inliers);
             let e = (l.T_A_B.translation - truth.translation).norm();
             assert!(e < 0.02, "seed {seed}: {e}");
@@ -914,6 +982,7 @@ mod tests {
             };
             let opts = LocalizeOptions {
                 inlier_floor_m: 0.05,
+                common_range_sigma_per_m: 0.0,
                 ..LocalizeOptions::default()
             };
             let l = localize_stations(&side(&a), &side(&b), &opts).unwrap();
@@ -928,6 +997,74 @@ mod tests {
         assert!(m > 4.0 && m < 8.5, "NEES with the block covariance {m}");
         // Treating the points as independent is far too optimistic.
         assert!(m0 > 3.0 * m, "NEES without {m0}, with {m}");
+    }
+
+    /// Every trial draws one range error `c` per station, shared by all its points (each
+    /// moves by `c r²` along its ray from the station's viewpoint), plus independent noise.
+    #[test]
+    fn the_leg_covariance_carries_a_range_error_common_to_a_station() {
+        let truth = Se3::new(
+            So3::exp(&Vector3::new(0.01, -0.02, 0.2)),
+            Vector3::new(3.0, 0.4, 0.05),
+        );
+        let sigma_c = 5e-4;
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut rng = StdRng::seed_from_u64(11);
+        let viewpoint = Vector3::new(0.5, 0.0, -1.5);
+        let (mut with, mut without) = (vec![], vec![]);
+        for _ in 0..40 {
+            let (ca, cb) = (
+                sigma_c * unit.sample(&mut rng),
+                sigma_c * unit.sample(&mut rng),
+            );
+            let (mut a, mut b) = (vec![], vec![]);
+            for i in 0..80 {
+                let yaw = (-60.0 + 120.0 * (i % 16) as f64 / 15.0).to_radians();
+                let r = 5.0 + 0.1 * (i % 60) as f64;
+                let p_a = Vector3::new(r * yaw.cos(), r * yaw.sin(), 0.2 * (i % 3) as f64);
+                let p_b = truth.inverse().transform_point(&p_a);
+                let mut d = [0.0f32; 128];
+                d[i % 128] = 1.0 + (i / 128) as f32;
+                let mut mk = |p: Vector3<f64>, c: f64| {
+                    let s = 0.0005 * p.norm();
+                    let noise = Vector3::new(
+                        unit.sample(&mut rng),
+                        unit.sample(&mut rng),
+                        unit.sample(&mut rng),
+                    ) * s;
+                    StationPoint {
+                        p_rover: p + common_range_shift(&p, &viewpoint) * c + noise,
+                        cov_rover: Matrix3::identity() * s * s,
+                        cov_pixel_rover: Matrix3::identity() * s * s,
+                        pose_shares: vec![],
+                        descriptor: d,
+                    }
+                };
+                a.push(mk(p_a, ca));
+                b.push(mk(p_b, cb));
+            }
+            let side = |p| Side {
+                points: p,
+                block_covariance: None,
+                viewpoint_rover: viewpoint,
+            };
+            for (sc, out) in [(sigma_c, &mut with), (0.0, &mut without)] {
+                let opts = LocalizeOptions {
+                    inlier_floor_m: 0.1,
+                    common_range_sigma_per_m: sc,
+                    ..LocalizeOptions::default()
+                };
+                let l = localize_stations(&side(&a), &side(&b), &opts).unwrap();
+                assert!(l.inliers >= 70, "{}", l.inliers);
+                out.push(position_nees(&l.T_A_B, &l.leg.covariance, &truth.translation).unwrap());
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        // χ²₃: mean 3; 40 draws put the mean within about ±1.2 (95 %).
+        let (m, m0) = (mean(&with), mean(&without));
+        assert!(m > 1.8 && m < 4.2, "position NEES with the range term {m}");
+        // Without it the leg position is far too optimistic.
+        assert!(m0 > 3.0 * m, "position NEES without {m0}, with {m}");
     }
 
     #[test]

@@ -54,6 +54,11 @@ pub struct BenchStationsArgs {
     image_px: u32,
     #[command(flatten)]
     pipeline: PipelineArgs,
+    /// Reuse the stages of an earlier run in `OUT/seed-N-run` whose inputs are unchanged
+    /// (e.g. the adjusted stations, when only the localization changed); the time per
+    /// station then counts only what was recomputed.
+    #[arg(long)]
+    resume: bool,
     /// Print the results as one JSON object.
     #[arg(long)]
     json: bool,
@@ -76,7 +81,7 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
             )?;
         }
         let run_out = args.out.join(format!("seed-{seed}-run"));
-        let r = run_dataset(&root, &run_out, &args.pipeline, false, false, false)?;
+        let r = run_dataset(&root, &run_out, &args.pipeline, args.resume, false, false)?;
         let mut s = r.summary;
         s["seed"] = json!(seed);
         if !args.json {
@@ -107,7 +112,10 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
             .filter_map(|r| {
                 let mut x = r;
                 for p in path {
-                    x = &x[*p];
+                    x = match p.parse::<usize>() {
+                        Ok(i) => &x[i],
+                        Err(_) => &x[*p],
+                    };
                 }
                 x.as_f64()
             })
@@ -159,6 +167,18 @@ pub fn run(args: &BenchStationsArgs) -> Result<ExitCode> {
         ("mean_leg_pose_nees", &["mean_leg_pose_nees"]),
         ("mean_leg_position_nees", &["mean_leg_position_nees"]),
         ("mean_leg_rotation_nees", &["mean_leg_rotation_nees"]),
+        (
+            "mean_leg_position_z2_along",
+            &["mean_leg_position_z2_track", "0"],
+        ),
+        (
+            "mean_leg_position_z2_cross",
+            &["mean_leg_position_z2_track", "1"],
+        ),
+        (
+            "mean_leg_position_z2_vertical",
+            &["mean_leg_position_z2_track", "2"],
+        ),
         (
             "mean_pair_pose_nees.proposed",
             &["mean_pair_pose_nees", "proposed"],

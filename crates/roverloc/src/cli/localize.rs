@@ -64,6 +64,7 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
         let truth_step = truth[k - 1].T_world_rover.inverse() * truth[k].T_world_rover;
         path += truth_step.translation.norm();
         let l = &t.legs[k - 1];
+        let (e_track, s_track) = track_errors(&l.T_A_B, &l.covariance, &truth_step);
         legs.push(json!({
             "stations": [l.stations.0, l.stations.1],
             "position_error_m": (l.T_A_B.translation - truth_step.translation).norm(),
@@ -72,6 +73,8 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
             "nees_pose": pose_nees(&l.T_A_B, &l.covariance, &truth_step),
             "nees_position": position_nees(&l.T_A_B, &l.covariance, &truth_step.translation),
             "nees_rotation": rotation_nees(&l.T_A_B, &l.covariance, &truth_step),
+            "position_error_track_m": e_track,
+            "position_sigma_track_m": s_track,
             "source": if l.uses_images() { "wtls" } else { "telemetry" },
             "distance_m": truth_step.translation.norm(),
         }));
@@ -109,7 +112,62 @@ pub fn evaluate_traverse(t: &TraverseLocalization, truth: &[StationTruth]) -> Va
         "leg_pose_nees_within_95pct": leg_nees.iter().filter(|v| **v <= 12.59).count(),
         "mean_leg_position_nees": mean(&of("nees_position")),
         "mean_leg_rotation_nees": mean(&of("nees_rotation")),
+        "mean_leg_position_z2_track": mean_z2_track(&legs),
     })
+}
+
+/// The position error of a leg `e = t_est − t_true` (station A's frame) and its predicted σ
+/// on the along-track (the true step's horizontal direction), cross-track and vertical
+/// (A's z) axes, from `Σ = R Σ_ρρ Rᵀ` as in [`position_nees`].
+fn track_errors(
+    T_est: &Se3,
+    cov: &nalgebra::Matrix6<f64>,
+    truth_step: &Se3,
+) -> ([f64; 3], [f64; 3]) {
+    use nalgebra::{Matrix3, Vector3};
+    let z = Vector3::z();
+    let t = truth_step.translation;
+    let h = t - z * t.z;
+    let along = if h.norm() > 1e-9 {
+        h.normalize()
+    } else {
+        Vector3::x()
+    };
+    let axes = [along, z.cross(&along), z];
+    let r = T_est.r();
+    let c: Matrix3<f64> = r * cov.fixed_view::<3, 3>(0, 0) * r.transpose();
+    let e = T_est.translation - t;
+    (
+        axes.map(|u| u.dot(&e)),
+        axes.map(|u| (u.transpose() * c * u)[(0, 0)].max(0.0).sqrt()),
+    )
+}
+
+/// Mean over the legs of `(e/σ)²` per track axis (along, cross, vertical): 1 each for a
+/// consistent covariance.
+fn mean_z2_track(legs: &[Value]) -> Option<[f64; 3]> {
+    let mut sum = [0.0; 3];
+    let mut n = 0usize;
+    for l in legs {
+        let (Some(e), Some(s)) = (
+            l["position_error_track_m"].as_array(),
+            l["position_sigma_track_m"].as_array(),
+        ) else {
+            continue;
+        };
+        let z: Option<Vec<f64>> = e
+            .iter()
+            .zip(s)
+            .map(|(e, s)| Some((e.as_f64()? / s.as_f64()?).powi(2)))
+            .collect();
+        if let Some(z) = z.filter(|z| z.len() == 3 && z.iter().all(|v| v.is_finite())) {
+            for k in 0..3 {
+                sum[k] += z[k];
+            }
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum.map(|v| v / n as f64))
 }
 
 /// The JSON of a localized traverse.

@@ -735,6 +735,7 @@ fn summarize(
         "mean_leg_pose_nees": eval["mean_leg_pose_nees"],
         "mean_leg_position_nees": eval["mean_leg_position_nees"],
         "mean_leg_rotation_nees": eval["mean_leg_rotation_nees"],
+        "mean_leg_position_z2_track": eval["mean_leg_position_z2_track"],
         "mean_pair_pose_nees": pair_nees,
         "legs": eval["legs"],
         "traverse": traverse,
