@@ -7,7 +7,8 @@
 //! checks every leg against the telemetered relative pose (Mahalanobis gate under both
 //! covariances; on failure a telemetry-guided retry, then the telemetry with a typed
 //! [`LegFallback`]) and chains the legs with the cross covariance of the block pose errors
-//! consecutive legs share.
+//! and of the common range error ([`crate::station_localization`], step 4) consecutive legs
+//! share.
 
 use std::time::Instant;
 
@@ -429,7 +430,10 @@ fn solve_leg<R: LocalizationInput>(
 /// `δ_k` enter the leg into k (as B) and the leg out of k (as A), so the chain carries the
 /// cross covariance `X_k = Cov(ξ_k, δ_k)`: `Σ_{k+1} = A Σ_k Aᵀ + Σ_leg + A X_k S_Aᵀ +
 /// S_A X_kᵀ Aᵀ`, `X_{k+1} = S_B C_{k+1}` (`A = Ad(T_leg⁻¹)`, `S_A`, `S_B` the leg's
-/// sensitivities to the block errors, `C` the block covariance).
+/// sensitivities to the block errors, `C` the block covariance). Station k's common range
+/// error `c_k` is shared the same way: with `x_k = Cov(ξ_world_k, c_k)/σ_c = g_B` of the leg
+/// into k, the leg out of k adds `A x_k g_Aᵀ + g_A x_kᵀ Aᵀ`
+/// ([`crate::station_localization::LegCovariance::common_range_a`]).
 pub fn localize_traverse<R: LocalizationInput>(
     stations: &[(&Station, &R)],
     T_world_first: Se3,
@@ -442,8 +446,9 @@ pub fn localize_traverse<R: LocalizationInput>(
         T_world_rover_umeyama: vec![T_world_first],
         warnings: vec![],
     };
-    // Cov(ξ_world_k, δ_k) of the current station.
+    // Cov(ξ_world_k, δ_k) of the current station, and Cov(ξ_world_k, c_k) / σ_c.
     let mut X = DMatrix::<f64>::zeros(6, 0);
+    let mut x_range = nalgebra::Vector6::<f64>::zeros();
     for w in stations.windows(2) {
         let ((sa, ra), (sb, rb)) = (w[0], w[1]);
         let T_tel = sa.telemetry.T_world_rover.inverse() * sb.telemetry.T_world_rover;
@@ -498,7 +503,7 @@ pub fn localize_traverse<R: LocalizationInput>(
         };
         let k = out.T_world_rover.len() - 1;
         let used = chosen.as_ref().ok().filter(|_| fallback.is_none());
-        let (T, C, Tu, Cn, Xn) = match used {
+        let (T, C, Tu, Cn, Xn, xr) = match used {
             Some((l, C)) => {
                 let to = |m: &Matrix6<f64>| DMatrix::from_fn(6, 6, |i, j| m[(i, j)]);
                 let Ad = to(&l.T_A_B.inverse().adjoint());
@@ -507,6 +512,8 @@ pub fn localize_traverse<R: LocalizationInput>(
                     let cross = &Ad * &X * l.leg.sensitivity_a.transpose();
                     m += &cross + cross.transpose();
                 }
+                let cross_range = &Ad * to(&(x_range * l.leg.common_range_a.transpose()));
+                m += &cross_range + cross_range.transpose();
                 let Cn = Matrix6::from_fn(|i, j| 0.5 * (m[(i, j)] + m[(j, i)]));
                 let Xn = match rb.block_covariance() {
                     Some(Cb) if l.leg.sensitivity_b.ncols() == Cb.nrows() => {
@@ -514,7 +521,7 @@ pub fn localize_traverse<R: LocalizationInput>(
                     }
                     _ => DMatrix::zeros(6, 0),
                 };
-                (l.T_A_B, *C, l.T_A_B_umeyama, Cn, Xn)
+                (l.T_A_B, *C, l.T_A_B_umeyama, Cn, Xn, l.leg.common_range_b)
             }
             None => {
                 let why = fallback
@@ -534,10 +541,12 @@ pub fn localize_traverse<R: LocalizationInput>(
                     T_tel,
                     0.5 * (m + m.transpose()),
                     DMatrix::zeros(6, 0),
+                    nalgebra::Vector6::zeros(),
                 )
             }
         };
         X = Xn;
+        x_range = xr;
         out.T_world_rover.push(out.T_world_rover[k] * T);
         out.covariance.push(Cn);
         let Tu_n = out.T_world_rover_umeyama[k] * Tu;
@@ -685,6 +694,95 @@ mod tests {
         let c = t.legs[0].telemetry_check.unwrap();
         assert!(c.passed && !c.retried && t.legs[0].uses_images());
         assert!(t.warnings.is_empty(), "{:?}", t.warnings);
+    }
+
+    /// Three stations in a row, each with one range error `c` common to its points (drawn
+    /// per trial): station 1's enters both legs with errors of the same sign along the
+    /// track, and only the chained covariance with that cross term predicts the error of
+    /// station 2 along the track.
+    #[test]
+    fn the_chain_carries_the_range_error_shared_by_consecutive_legs() {
+        let sigma_c = 2e-4;
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut rng = StdRng::seed_from_u64(5);
+        let truth: Vec<Se3> = (0..3)
+            .map(|k| {
+                Se3::new(
+                    So3::exp(&Vector3::new(0.0, 0.0, 0.03 * k as f64)),
+                    Vector3::new(3.0 * k as f64, 0.2 * k as f64, 0.0),
+                )
+            })
+            .collect();
+        let stations: Vec<Station> = truth
+            .iter()
+            .enumerate()
+            .map(|(k, T)| station(k, *T))
+            .collect();
+        let opts = LocalizeOptions {
+            inlier_floor_m: 0.1,
+            common_range_sigma_per_m: sigma_c,
+            ..LocalizeOptions::default()
+        };
+        let (mut with, mut without) = (vec![], vec![]);
+        for _ in 0..200 {
+            let inputs: Vec<Input> = truth
+                .iter()
+                .map(|T| {
+                    let c = sigma_c * unit.sample(&mut rng);
+                    let points = (0..90)
+                        .map(|i| {
+                            let x = Vector3::new(
+                                8.0 + (i % 9) as f64 * 0.7,
+                                -4.0 + (i % 10) as f64 * 0.9,
+                                0.5 + 0.2 * (i % 3) as f64,
+                            );
+                            let p = T.inverse().transform_point(&x);
+                            let s = 0.0003 * p.norm();
+                            let e = Vector3::new(
+                                unit.sample(&mut rng),
+                                unit.sample(&mut rng),
+                                unit.sample(&mut rng),
+                            );
+                            // The viewpoint is the rover origin: c r² along the ray.
+                            point(p + p * p.norm() * c + e * s, i, s)
+                        })
+                        .collect();
+                    Input { points }
+                })
+                .collect();
+            let pairs: Vec<(&Station, &Input)> = stations.iter().zip(&inputs).collect();
+            let t = localize_traverse(&pairs, Se3::identity(), &opts);
+            assert!(t.legs.iter().all(Leg::uses_images), "{:?}", t.warnings);
+            // Normalised squared error of station 2 along the track (world x).
+            let T2 = &t.T_world_rover[2];
+            let z2 = |C: &Matrix6<f64>| {
+                let c: Matrix3<f64> = T2.r() * C.fixed_view::<3, 3>(0, 0) * T2.r().transpose();
+                (T2.translation.x - truth[2].translation.x).powi(2) / c[(0, 0)]
+            };
+            with.push(z2(&t.covariance[2]));
+            // The same legs chained without the cross term.
+            let (_, c1) = crate::station_localization::chain(
+                &Se3::identity(),
+                &Matrix6::zeros(),
+                &t.legs[0].T_A_B,
+                &t.legs[0].covariance,
+            );
+            let (_, c2) = crate::station_localization::chain(
+                &t.T_world_rover[1],
+                &c1,
+                &t.legs[1].T_A_B,
+                &t.legs[1].covariance,
+            );
+            without.push(z2(&c2));
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (m, m0) = (mean(&with), mean(&without));
+        // χ²₁: mean 1; 200 draws put the mean within about ±0.2 (95 %).
+        assert!(
+            m > 0.75 && m < 1.35,
+            "chained along-track z² {m} (without the cross term {m0})"
+        );
+        assert!(m0 > 1.8, "without the cross term {m0}, with {m}");
     }
 
     #[test]

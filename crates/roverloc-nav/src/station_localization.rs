@@ -58,8 +58,8 @@
 //!    stations' `c` as independent).
 //! 5. Chaining: `T_world_k = T_world_{k−1} · T_{k−1,k}` with the right-tangent covariance
 //!    `Σ_k = Ad(T_step⁻¹) Σ_{k−1} Ad(T_step⁻¹)ᵀ + Σ_step` ([`chain`]), plus in
-//!    [`crate::pipeline::localize_traverse`] the cross terms of the block errors that two
-//!    consecutive legs share.
+//!    [`crate::pipeline::localize_traverse`] the cross terms of the block errors and of the
+//!    common range error that two consecutive legs share.
 //!
 //! Conventions: `T_a_b` maps frame b into frame a; `rover_A`, `rover_B` the rover frames at
 //! the stations. Failure modes: fewer than [`LocalizeOptions::min_inliers`] consistent matches
@@ -536,6 +536,12 @@ pub struct LegCovariance {
     /// The part of [`LegCovariance::covariance`] from the range errors common to all points
     /// of each station ([`LocalizeOptions::common_range_sigma_per_m`]).
     pub common_range: Matrix6<f64>,
+    /// `σ_c ∂ξ/∂c_A`: the leg's response to A's common range error at its σ (so that
+    /// `common_range = g_A g_Aᵀ + g_B g_Bᵀ`); station B's `c` enters the next leg too, as its
+    /// A ([`crate::pipeline::localize_traverse`] chains that cross term).
+    pub common_range_a: nalgebra::Vector6<f64>,
+    /// `σ_c ∂ξ/∂c_B`.
+    pub common_range_b: nalgebra::Vector6<f64>,
 }
 
 /// The displacement `r² v = r d` of a point by a unit (1/m) common range error `c` (module
@@ -717,6 +723,8 @@ pub fn leg_covariance(
         identity_sigma_rad: var_id.sqrt(),
         pixel_variance_factor: k,
         common_range: six(&DMatrix::from_fn(7, 7, |i, j| range[(i, j)])),
+        common_range_a: nalgebra::Vector6::from_fn(|i, _| ga[i] * common_range_sigma_per_m),
+        common_range_b: nalgebra::Vector6::from_fn(|i, _| gb[i] * common_range_sigma_per_m),
     })
 }
 

@@ -58,7 +58,7 @@ use super::terrain::{product_files, terrain_json};
 
 /// Format versions of the stages' outputs (enter the fingerprints).
 const ADJUST_VERSION: u32 = 2;
-const LOCALIZE_VERSION: u32 = 2;
+const LOCALIZE_VERSION: u32 = 3;
 const TERRAIN_VERSION: u32 = 2;
 const PREDICT_VERSION: u32 = 1;
 const ADJUST_OUTPUTS: [&str; 3] = ["adjustment.json", "tie_points.csv", "station.cbor"];
