@@ -79,7 +79,8 @@ use crate::block_adjustment::Adjustment;
 use crate::station_ties::{CameraRole, StationSetup, StationTies, intersect_with_shares};
 
 /// Default [`LocalizeOptions::common_range_sigma_per_m`]: measured on the simulator's 512-px
-/// stations (module doc, step 4), about a 0.05-px disparity offset at `f b` ≈ 160 px·m.
+/// stations (module doc, step 4); a 0.064-px disparity offset at their `f b` = 590.6 px ·
+/// 0.27 m ≈ 160 px·m (for other cameras scale by the ratio of `f b`).
 pub const COMMON_RANGE_SIGMA_PER_M: f64 = 4.0e-4;
 
 /// A terrain point of one station, in its rover frame.
