@@ -58,7 +58,7 @@ use super::terrain::{product_files, terrain_json};
 
 /// Format versions of the stages' outputs (enter the fingerprints).
 const ADJUST_VERSION: u32 = 2;
-const LOCALIZE_VERSION: u32 = 2;
+const LOCALIZE_VERSION: u32 = 3;
 const TERRAIN_VERSION: u32 = 2;
 const PREDICT_VERSION: u32 = 1;
 const ADJUST_OUTPUTS: [&str; 3] = ["adjustment.json", "tie_points.csv", "station.cbor"];
@@ -735,6 +735,7 @@ fn summarize(
         "mean_leg_pose_nees": eval["mean_leg_pose_nees"],
         "mean_leg_position_nees": eval["mean_leg_position_nees"],
         "mean_leg_rotation_nees": eval["mean_leg_rotation_nees"],
+        "mean_leg_position_z2_track": eval["mean_leg_position_z2_track"],
         "mean_pair_pose_nees": pair_nees,
         "legs": eval["legs"],
         "traverse": traverse,
