@@ -93,6 +93,8 @@ enum Command {
 enum BenchCommand {
     /// Seed 003's synthetic PnP protocol for every PnP method (tables, JSON, SVG plots).
     Pnp(cli::bench_pnp::BenchPnpArgs),
+    /// Seed 003's KITTI check: reprojection error of every PnP method on tracked stereo points.
+    KittiPnp(cli::bench_kitti_pnp::BenchKittiPnpArgs),
     /// Image matching on rendered simulator images, scored against true correspondences.
     MatchSim(cli::bench_match_sim::BenchMatchSimArgs),
     /// Curiosity Navcam drive frames: 5-point relative rotation against the onboard attitude.
@@ -122,6 +124,7 @@ fn main() -> ExitCode {
         Command::Camera(args) => cli::camera::run(args).map(|()| ExitCode::SUCCESS),
         Command::Rig(args) => cli::rig::run(args),
         Command::Bench(BenchCommand::Pnp(args)) => cli::bench_pnp::run(args),
+        Command::Bench(BenchCommand::KittiPnp(args)) => cli::bench_kitti_pnp::run(args),
         Command::Bench(BenchCommand::MatchSim(args)) => cli::bench_match_sim::run(args),
         Command::Bench(BenchCommand::MslRotation(args)) => cli::bench_msl_rotation::run(args),
         Command::Bench(BenchCommand::Predict(args)) => cli::bench_predict::run(args),

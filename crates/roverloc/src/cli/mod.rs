@@ -3,6 +3,7 @@
 pub mod adjust;
 pub mod attitude_eval;
 pub mod ba;
+pub mod bench_kitti_pnp;
 pub mod bench_match_sim;
 pub mod bench_msl_rotation;
 pub mod bench_pnp;

@@ -9,7 +9,7 @@
 //! the file, line and field, a result line with `"R": null` and an `error` field, and the
 //! exit code is 1; every other line is still answered.
 
-mod pnp;
+pub(crate) mod pnp;
 mod relpose;
 mod similarity;
 
@@ -93,9 +93,15 @@ struct Answer {
 
 /// A problem line that could not be read: which field and why.
 #[derive(Debug)]
-struct FieldError {
+pub(crate) struct FieldError {
     field: String,
     what: String,
+}
+
+impl std::fmt::Display for FieldError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.what)
+    }
 }
 
 fn field_err(field: impl Into<String>, what: impl Into<String>) -> FieldError {

@@ -102,7 +102,9 @@ pub(super) struct PnpArgs {
     threshold_sigmas: f64,
 }
 
-pub(super) struct PnpProblem {
+/// A PnP problem in the form every method takes (normalized observations with their
+/// covariances, unit bearings with their tangent-plane σ).
+pub(crate) struct PnpProblem {
     p_world: Vec<Vector3<f64>>,
     obs: Vec<Vector2<f64>>,
     cov: Vec<Matrix2<f64>>,
@@ -167,20 +169,34 @@ fn read_pnp(v: &Value) -> Result<PnpProblem, FieldError> {
     let outlier_ratio = v
         .get("outlier_ratio")
         .map_or(Ok(0.0), |x| super::number(x, "outlier_ratio"))?;
-    let (obs, c) = normalize_pixels(&K, &px, sigma_px)?;
-    let f = (K[(0, 0)] * K[(1, 1)]).sqrt();
-    let n = obs.len();
-    Ok(PnpProblem {
-        bearings: obs
-            .iter()
-            .map(|m| Vector3::new(m.x, m.y, 1.0).normalize())
-            .collect(),
-        sigma_rad: vec![sigma_px / f; n],
-        cov: vec![c; n],
-        p_world,
-        obs,
-        outliers: outlier_ratio > 0.0,
-    })
+    PnpProblem::from_pixels(&K, p_world, &px, sigma_px, outlier_ratio > 0.0)
+}
+
+impl PnpProblem {
+    /// A problem from pixels of a camera with matrix `K` and isotropic pixel noise σ;
+    /// `outliers` turns RANSAC on under [`RansacWhen::Auto`].
+    pub(crate) fn from_pixels(
+        K: &Matrix3<f64>,
+        p_world: Vec<Vector3<f64>>,
+        px: &[Vector2<f64>],
+        sigma_px: f64,
+        outliers: bool,
+    ) -> Result<Self, FieldError> {
+        let (obs, c) = normalize_pixels(K, px, sigma_px)?;
+        let f = (K[(0, 0)] * K[(1, 1)]).sqrt();
+        let n = obs.len();
+        Ok(PnpProblem {
+            bearings: obs
+                .iter()
+                .map(|m| Vector3::new(m.x, m.y, 1.0).normalize())
+                .collect(),
+            sigma_rad: vec![sigma_px / f; n],
+            cov: vec![c; n],
+            p_world,
+            obs,
+            outliers,
+        })
+    }
 }
 
 fn solve(
@@ -194,6 +210,32 @@ fn solve(
         RansacWhen::Always => true,
         RansacWhen::Never => false,
     };
+    let T = pose_by_method(method, p, use_ransac, threshold)?;
+    Ok(Answer {
+        R: T.r(),
+        t: T.translation,
+        s: None,
+        extra: vec![(
+            "ransac",
+            json!(
+                use_ransac
+                    && !matches!(
+                        method,
+                        "pld" | "sqpnp" | "epnp" | "ippe" | "dlt" | "srpnp" | "mlpnp"
+                    )
+            ),
+        )],
+    })
+}
+
+/// `T_cam_world` by the method named as in `--method` (`"default"`, `"pld"`, …; anything
+/// unknown is MLPnP); `use_ransac` applies to the methods built on the default estimator.
+pub(crate) fn pose_by_method(
+    method: &str,
+    p: &PnpProblem,
+    use_ransac: bool,
+    threshold: f64,
+) -> Result<Se3, String> {
     // A fixed seed per call: results do not depend on the order of the problems.
     let mut rng = StdRng::seed_from_u64(0x524f_5645);
     let obs = Observations::Normalized {
@@ -254,21 +296,7 @@ fn solve(
         .map(|e| e.T_cam_world),
     }
     .map_err(|e| e.to_string())?;
-    Ok(Answer {
-        R: T.r(),
-        t: T.translation,
-        s: None,
-        extra: vec![(
-            "ransac",
-            json!(
-                use_ransac
-                    && !matches!(
-                        method,
-                        "pld" | "sqpnp" | "epnp" | "ippe" | "dlt" | "srpnp" | "mlpnp"
-                    )
-            ),
-        )],
-    })
+    Ok(T)
 }
 
 /// Runs `roverloc solve pnp`.

@@ -1,5 +1,6 @@
-//! `roverloc bench msl-rotation` on the Curiosity drive frames in `../shared/data/vo`
-//! (skipped with a message when the folder is absent), and its errors on bad input.
+//! The real-data VO checks: `roverloc bench msl-rotation` on the Curiosity drive frames and
+//! `roverloc bench kitti-pnp` on the KITTI 06 excerpt in `../shared/data/vo`
+//! (skipped with a message when the folder is absent), and their errors on bad input.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -73,5 +74,61 @@ fn bad_folders_are_clear_errors() {
     std::fs::write(dir.join("B1.LBL"), "PDS_VERSION_ID = PDS3\nEND\n").unwrap();
     let e = run(&dir);
     assert!(e.contains("A1.LBL"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn pnp_methods_on_tracked_kitti_points() {
+    let Some(dir) = shared("vo/kitti_06_f000-050") else {
+        return;
+    };
+    let out = bin()
+        .args(["bench", "kitti-pnp", "--json", "--max-pairs", "3", "--data"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = &v["summary"];
+    println!("{s}");
+    assert_eq!(s["pairs"], 3);
+    assert_eq!(s["skipped"], 0);
+    let m = &s["methods"];
+    let rep = |k: &str| m[k]["mean_reprojection_px"].as_f64().unwrap();
+    // Measured on all 50 pairs: PLD 0.69 px, the ML-refined methods 0.695, EPnP 0.99, DLT
+    // 2.1; rotation errors against KITTI's poses 0.04–0.05° (DLT 0.16°); on these first 3
+    // pairs 0.68 px and 0.13–0.14°.
+    for k in ["pld", "pld_ml", "epnp_ml", "sqpnp_ml", "mlpnp", "default"] {
+        assert!(rep(k) < 1.0, "{k}: {} px", rep(k));
+        assert_eq!(m[k]["failed"], 0, "{k}");
+        let rot = m[k]["mean_rotation_error_deg"].as_f64().unwrap();
+        assert!(rot < 0.3, "{k}: {rot}°");
+    }
+    assert!(rep("pld") <= rep("epnp"));
+    assert!(rep("pld") <= rep("dlt"));
+}
+
+#[test]
+fn a_bad_kitti_calibration_names_the_file_and_line() {
+    let dir = std::env::temp_dir().join(format!("roverloc-kitti-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("calib.txt"),
+        "P0: 1 0 0 0 0 1 0 0 0 0 1 0\nP1: 1 0 x\n",
+    )
+    .unwrap();
+    let out = bin()
+        .args(["bench", "kitti-pnp", "--data"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("calib.txt:2") && e.contains("`x`"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
