@@ -18,10 +18,12 @@
 
 pub mod dataset;
 pub mod error;
+pub mod kitti;
 pub mod station;
 pub mod truth;
 
 pub use dataset::{Dataset, Manifest, StationInput, find_dataset_root, load_station_dir};
 pub use error::DataError;
+pub use kitti::KittiSequence;
 pub use station::{HazcamPair, NavcamPair, Station, Telemetry};
 pub use truth::{HazcamTruth, NavcamPairTruth, StationTruth};

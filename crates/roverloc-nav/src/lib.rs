@@ -55,6 +55,7 @@ pub mod station_localization;
 pub mod station_products;
 pub mod station_ties;
 pub mod terrain;
+pub mod vo;
 
 use std::path::PathBuf;
 
@@ -94,6 +95,9 @@ pub enum NavError {
     /// The similarity could not be estimated.
     #[error("similarity: {0}")]
     Similarity(String),
+    /// Visual odometry: bad rig or options, images of the wrong size.
+    #[error("visual odometry: {0}")]
+    Vo(String),
     /// Too few tie points for a result.
     #[error("too few {what}: need {needed}, got {got}")]
     TooFewTiePoints {

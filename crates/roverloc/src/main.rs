@@ -74,6 +74,8 @@ enum Command {
     Match(cli::matching::MatchArgs),
     /// Dense disparity of a rectified stereo pair by semi-global matching (PFM or 16-bit PNG).
     Stereo(cli::stereo::StereoArgs),
+    /// Frame-to-frame stereo visual odometry on an image sequence → KITTI/TUM trajectory.
+    Vo(cli::vo::VoArgs),
     /// Bundle adjustment of a BAL problem file (plain or .bz2); writes the refined BAL file.
     Ba(cli::ba::BaArgs),
     /// Rover attitude on a DEM (--query) or the ranked sleep-site search (--from).
@@ -134,6 +136,7 @@ fn main() -> ExitCode {
         Command::Match(args) => cli::matching::run(args),
         Command::Ba(args) => cli::ba::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
+        Command::Vo(args) => cli::vo::run(args),
         Command::Bench(BenchCommand::Stereo(args)) => cli::bench_stereo::run(args),
         Command::Adjust(args) => cli::adjust::run(args),
         Command::Localize(args) => cli::localize::run(args),

@@ -129,6 +129,9 @@ fn a_bad_kitti_calibration_names_the_file_and_line() {
         .unwrap();
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains("calib.txt:2") && e.contains("`x`"), "{e}");
+    assert!(
+        e.contains("calib.txt") && e.contains("line 2") && e.contains("`x`"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -30,7 +30,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use nalgebra::{Matrix3, Matrix3x4, Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use roverloc_data::KittiSequence;
+use roverloc_data::kitti::parse_row_3x4;
 use roverloc_geom::lie::Se3;
 use roverloc_geom::relpose::rotation_angle_between;
 use roverloc_image::GrayF32;
@@ -84,44 +86,6 @@ pub struct BenchKittiPnpArgs {
     json: bool,
 }
 
-/// A 3 × 4 matrix from a calib / poses line (12 numbers, an optional `NAME:` first).
-fn row_3x4(line: &str, what: &str) -> Result<Matrix3x4<f64>> {
-    let v: Vec<f64> = line
-        .split_whitespace()
-        .filter(|t| !t.ends_with(':'))
-        .map(|t| {
-            t.parse::<f64>()
-                .with_context(|| format!("{what}: `{t}` is not a number"))
-        })
-        .collect::<Result<_>>()?;
-    if v.len() != 12 || v.iter().any(|x| !x.is_finite()) {
-        bail!("{what}: expected 12 finite numbers, got {}", v.len());
-    }
-    Ok(Matrix3x4::from_row_slice(&v))
-}
-
-/// `K` and the baseline `b` (metres) of the rectified pair from `calib.txt`.
-fn read_calib(path: &Path) -> Result<(Matrix3<f64>, f64)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    if lines.len() < 2 {
-        bail!("{}: expected the P0 and P1 rows", path.display());
-    }
-    let p0 = row_3x4(lines[0], &format!("{}:1", path.display()))?;
-    let p1 = row_3x4(lines[1], &format!("{}:2", path.display()))?;
-    let K = p0.fixed_view::<3, 3>(0, 0).into_owned();
-    let f = K[(0, 0)];
-    let b = -(p1[(0, 3)] - p0[(0, 3)]) / f;
-    if !(f > 0.0 && b > 0.0) {
-        bail!(
-            "{}: P0/P1 give focal length {f} and baseline {b} (both must be positive)",
-            path.display()
-        );
-    }
-    Ok((K, b))
-}
-
 /// `T_world_cam0` per frame from `poses.txt` (empty when the file is absent).
 fn read_poses(path: &Path) -> Result<Vec<Se3>> {
     if !path.exists() {
@@ -134,7 +98,7 @@ fn read_poses(path: &Path) -> Result<Vec<Se3>> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             let what = format!("{}:{}", path.display(), i + 1);
-            let m = row_3x4(l, &what)?;
+            let m = parse_row_3x4(l, path, i + 1)?;
             let r = m.fixed_view::<3, 3>(0, 0).into_owned();
             let t = m.column(3).into_owned();
             Se3::from_rt(&r, &t).with_context(|| format!("{what}: not a rotation"))
@@ -142,9 +106,8 @@ fn read_poses(path: &Path) -> Result<Vec<Se3>> {
         .collect()
 }
 
-fn image(dir: &Path, cam: u32, k: usize) -> Result<GrayF32> {
-    let p = dir.join(format!("image_{cam}")).join(format!("{k:06}.png"));
-    Ok(read_gray(&p)?.0)
+fn image(seq: &KittiSequence, cam: u32, k: usize) -> Result<GrayF32> {
+    Ok(read_gray(seq.image_path(cam, k))?.0)
 }
 
 /// Mean reprojection error (pixels) of `T_cam_world` on the problem's points.
@@ -172,23 +135,15 @@ pub fn run(args: &BenchKittiPnpArgs) -> Result<ExitCode> {
         bail!("--sigma-px must be a positive number of pixels");
     }
     let t0 = Instant::now();
-    let (K, baseline) = read_calib(&args.data.join("calib.txt"))?;
+    let seq = KittiSequence::open(&args.data)?;
+    let (K, baseline) = (seq.K, seq.baseline_m);
     let poses = read_poses(&args.data.join("poses.txt"))?;
-    let left_dir = args.data.join("image_0");
-    let mut frames: Vec<usize> = std::fs::read_dir(&left_dir)
-        .with_context(|| format!("cannot read {}", left_dir.display()))?
-        .filter_map(|e| e.ok())
-        .filter_map(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.strip_suffix(".png")?.parse::<usize>().ok()
-        })
-        .collect();
-    frames.sort_unstable();
+    let mut frames = seq.frames.clone();
     if args.max_pairs > 0 {
         frames.truncate(args.max_pairs + 1);
     }
     if frames.len() < 2 {
-        bail!("{}: fewer than two frames", left_dir.display());
+        bail!("{}: fewer than two frames", args.data.display());
     }
     let f = K[(0, 0)];
     let kopts = KltOptions {
@@ -205,12 +160,12 @@ pub fn run(args: &BenchKittiPnpArgs) -> Result<ExitCode> {
         ..SgmOptions::default()
     });
     let mut rows = Vec::new();
-    let mut next_left = image(&args.data, 0, frames[0])?;
+    let mut next_left = image(&seq, 0, frames[0])?;
     for w in frames.windows(2) {
         let (k, k1) = (w[0], w[1]);
         let left = next_left;
-        next_left = image(&args.data, 0, k1)?;
-        let right = image(&args.data, 1, k)?;
+        next_left = image(&seq, 0, k1)?;
+        let right = image(&seq, 1, k)?;
         let disp = sgm
             .compute(&left, &right)
             .with_context(|| format!("stereo matching of frame {k}"))?;

@@ -30,3 +30,4 @@ pub mod station;
 pub mod stereo;
 pub mod terrain;
 pub mod truth_eval;
+pub mod vo;
