@@ -9,6 +9,8 @@
 //! | [`terrain`] | station DEM (+σ) and orthoimage: rectification, SGM, points with covariance, gridding; errors per range band | seed 002 (dense matching → forward intersection → DEM/DOM) |
 //! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth; a traverse's legs with the telemetry check and correlated chaining | — |
 //! | [`station_products`] | the persisted form of a processed station (bit-exact serde round trip) for resumable runs | — |
+//! | [`trajectory_io`] | KITTI / TUM trajectory files (read, write), EuRoC ASL ground truth (read), errors with file and line | KITTI devkit, Sturm et al. 2012, evo `file_interface` |
+//! | [`trajectory_eval`] | ATE (SE(3)/Sim(3) Umeyama), RPE at path deltas, KITTI drift (100…800 m and a short 10…50 m variant), start–end distance; equal to evo | evo, KITTI devkit, Umeyama 1991 |
 //!
 //! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
 //! run the same on mission data arranged in the documented format (`docs/FORMATS.md`).
@@ -55,6 +57,8 @@ pub mod station_localization;
 pub mod station_products;
 pub mod station_ties;
 pub mod terrain;
+pub mod trajectory_eval;
+pub mod trajectory_io;
 
 use std::path::PathBuf;
 

@@ -44,6 +44,7 @@ use clap::{Parser, Subcommand};
 ///   roverloc camera project --model NLB_xxx.LBL --points points.csv --out pixels.csv
 ///   roverloc terrain sim-data/stations/000 --out terrain-000 --json  # station DEM/DOM
 ///   roverloc predict --dem dem.tif --from 0.5,-1.2,30 --out sites/ --json
+///   roverloc eval --gt KITTI_00_gt.txt --est KITTI_00_ORB.txt   # ATE, RPE, KITTI drift (= evo)
 #[derive(Parser, Debug)]
 #[command(name = "roverloc", version, about, long_about = None, verbatim_doc_comment)]
 struct Cli {
@@ -84,6 +85,8 @@ enum Command {
     Localize(cli::localize::LocalizeArgs),
     /// Terrain products of a station: DEM + σ (GeoTIFF), orthoimage, hillshade, point cloud.
     Terrain(cli::terrain::TerrainArgs),
+    /// Trajectory evaluation equal to evo: ATE (SE(3)/Sim(3)), RPE, KITTI drift, start–end distance.
+    Eval(cli::eval::EvalArgs),
     /// Benchmarks that reproduce the seeds' experiments.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -133,6 +136,7 @@ fn main() -> ExitCode {
         Command::Localize(args) => cli::localize::run(args),
         Command::Bench(BenchCommand::Stations(args)) => cli::bench_stations::run(args),
         Command::Terrain(args) => cli::terrain::run(args),
+        Command::Eval(args) => cli::eval::run(args),
         Command::Bench(BenchCommand::Terrain(args)) => cli::bench_terrain::run(args),
     };
     match result {

@@ -11,6 +11,7 @@ pub mod bench_stereo;
 pub mod bench_terrain;
 pub mod camera;
 pub mod demo;
+pub mod eval;
 pub mod features;
 pub mod localize;
 pub mod matching;
