@@ -94,7 +94,7 @@ pub struct AteStats {
 /// eigenvector of the symmetric 4×4 matrix of H; Horn, JOSA A 4(4), 1987), because nalgebra's
 /// 3×3 SVD loses the rotation about the long axis of a nearly straight drive: the KITTI 04
 /// ground truth aligned onto itself gave an ATE of 1.1e-6 m through
-/// [`roverloc_geom::similarity::umeyama`], 6.5e-14 m in evo, 0 here. The scale is
+/// [`roverloc_geom::similarity::umeyama()`], 6.5e-14 m in evo, 0 here. The scale is
 /// `Σ (gtᵢ − μ_gt)·R (estᵢ − μ_est) / Σ |estᵢ − μ_est|²` (Umeyama's `tr(D S) / σ²`).
 ///
 /// # Errors
