@@ -23,6 +23,19 @@
 //! start–end distance (seed 004's quality measure for closed loops) is `|p_last − p_first|`
 //! of the evaluated estimate, beside the ground truth's own gap.
 //!
+//! Measured (`bash bench/vo_eval.sh`, evo 1.38.1, 2026-12-13): on the 8 readable GT/estimate
+//! pairs of `shared/data/vo/trajectories` (KITTI 00 ORB-SLAM2 and S-PTAM, KITTI 09/10
+//! examples, TUM fr2_desk and fr1_xyz, EuRoC V1_02), raw and Sim(3)-aligned, every number
+//! agrees with `score.sh` to 8e-13 relative or better; the frame-indexed KITTI examples
+//! (13 fields) are refused by both.
+//!
+//! Deliberate differences from evo, none of which the shared files exercise: a zero
+//! quaternion is an error (evo: identity); rotation blocks off orthonormality by more than
+//! 1e-6 are evaluated with a warning (evo's RPE raises and `score.py` reports the delta as
+//! skipped); fields may be separated by any run of blanks (evo: exactly one space); the
+//! alignment's rotation comes from Horn's quaternion form, more accurate than an SVD on nearly
+//! straight drives ([`ate::umeyama_alignment`]).
+//!
 //! Conventions: poses `T_world_body` as 4×4 matrices exactly as read (see
 //! [`crate::trajectory_io`]); metres, seconds; angles in degrees in the report (field names say
 //! so). Failure modes: the typed [`EvalError`]s (pairing, fewer than 3 pairs, degenerate
