@@ -227,10 +227,11 @@ pub fn evaluate(
     let mut warnings: Vec<String> = gt.warnings.iter().chain(&est.warnings).cloned().collect();
     if paired.timestamps.is_some() && n < est.len().min(gt.len()) {
         warnings.push(format!(
-            "{} of {} estimated poses matched a ground-truth timestamp within {} s",
-            n,
-            est.len(),
-            opts.max_diff_s
+            "{n} pose pairs within {} s, of at most {} (gt {} poses, est {})",
+            opts.max_diff_s,
+            est.len().min(gt.len()),
+            gt.len(),
+            est.len()
         ));
     }
     let p_gt: Vec<Vector3<f64>> = paired.gt.iter().map(translation).collect();

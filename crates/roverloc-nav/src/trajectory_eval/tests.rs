@@ -238,7 +238,9 @@ fn errors_never_panic() {
     let r = evaluate(&tum, &part, &EvalOptions::default()).unwrap();
     assert_eq!(r.poses, 40);
     assert!(
-        r.warnings.iter().any(|w| w.contains("40 of 50")),
+        r.warnings
+            .iter()
+            .any(|w| w.contains("40 pose pairs within 0.01 s, of at most 50")),
         "{:?}",
         r.warnings
     );
