@@ -11,7 +11,6 @@
 //! motion cannot be estimated is kept (motion taken as zero), warned about and counted in
 //! the summary. The trajectory is written atomically when the run completes.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -19,8 +18,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use roverloc_data::KittiSequence;
-use roverloc_geom::lie::Se3;
 use roverloc_image::io::read_gray;
+use roverloc_nav::trajectory_io::{kitti_text, tum_text};
 use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions};
 use serde_json::json;
 
@@ -71,39 +70,12 @@ pub struct VoArgs {
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
+    /// Smallest stereo disparity of a point (pixels): farther points are left out.
+    #[arg(long, default_value_t = VoOptions::default().min_disparity_px)]
+    min_disparity: f64,
     /// Print a JSON summary (per-frame statistics and timing) on stdout.
     #[arg(long)]
     json: bool,
-}
-
-/// One trajectory line.
-fn line(fmt: TrajFormat, t: f64, T: &Se3) -> String {
-    match fmt {
-        TrajFormat::Kitti => {
-            let (r, p) = (T.r(), T.translation);
-            let mut s = String::new();
-            for i in 0..3 {
-                let _ = write!(
-                    s,
-                    "{:.9e} {:.9e} {:.9e} {:.9e}",
-                    r[(i, 0)],
-                    r[(i, 1)],
-                    r[(i, 2)],
-                    p[i]
-                );
-                s.push(if i < 2 { ' ' } else { '\n' });
-            }
-            s
-        }
-        TrajFormat::Tum => {
-            let q = T.rotation.quaternion();
-            let p = T.translation;
-            format!(
-                "{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
-                p.x, p.y, p.z, q.i, q.j, q.k, q.w
-            )
-        }
-    }
 }
 
 /// Runs `roverloc vo`.
@@ -121,6 +93,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         },
         VoOptions {
             corners: args.corners,
+            min_disparity_px: args.min_disparity,
             pnp: match args.pnp {
                 PnpArg::Default => PnpChoice::Default,
                 PnpArg::Pld => PnpChoice::Pld,
@@ -132,7 +105,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let (mut text, mut frames, mut lost) = (String::new(), Vec::new(), 0usize);
+    let (mut poses, mut times, mut frames, mut lost) = (Vec::new(), Vec::new(), Vec::new(), 0usize);
     let t0 = Instant::now();
     let mut compute_s = 0.0;
     for &k in &seq.frames {
@@ -149,7 +122,8 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             lost += 1;
             tracing::warn!("frame {k}: motion not estimated ({why}); taken as zero");
         }
-        text.push_str(&line(args.traj_format, seq.time(k), &step.T_world_cam));
+        poses.push(step.T_world_cam);
+        times.push(seq.time(k));
         frames.push(json!({
             "frame": k, "with_depth": step.with_depth, "tracked": step.tracked,
             "inliers": step.inliers, "lost": step.lost, "seconds": dt,
@@ -157,6 +131,10 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let text = match args.traj_format {
+        TrajFormat::Kitti => kitti_text(&poses),
+        TrajFormat::Tum => tum_text(&times, &poses),
+    };
     write_atomic(&args.out, text.as_bytes())?;
     let n = seq.frames.len();
     let summary = json!({
