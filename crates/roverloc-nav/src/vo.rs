@@ -329,3 +329,89 @@ impl StereoVo {
         Ok(step)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+    use roverloc_image::synthetic::Texture;
+
+    use super::*;
+
+    /// A textured plane `n · p = 6` (tilted: depth grows towards the bottom rows) seen by a
+    /// pinhole at `centre` looking along +z, rendered exactly (no resampling).
+    fn render(tex: &Texture, K: &Matrix3<f64>, centre: Vector3<f64>) -> GrayF32 {
+        let n = Vector3::new(0.0, -0.15, 1.0);
+        GrayF32::from_fn(320, 240, |u, v| {
+            let r = Vector3::new(
+                (f64::from(u) - K[(0, 2)]) / K[(0, 0)],
+                (f64::from(v) - K[(1, 2)]) / K[(1, 1)],
+                1.0,
+            );
+            let lambda = (6.0 - n.dot(&centre)) / n.dot(&r);
+            let p = centre + lambda * r;
+            tex.value(p.x * 50.0, p.y * 50.0) as f32
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn recovers_a_known_motion_on_a_rendered_plane() {
+        let K = Matrix3::new(300.0, 0.0, 159.5, 0.0, 300.0, 119.5, 0.0, 0.0, 1.0);
+        let rig = StereoRig { K, baseline_m: 0.3 };
+        let tex = Texture::new(7);
+        let mut vo = StereoVo::new(rig, VoOptions::default()).unwrap();
+        let step = Vector3::new(0.05, 0.0, 0.3);
+        let mut last = None;
+        for k in 0..4 {
+            let c = step * f64::from(k);
+            let left = render(&tex, &K, c);
+            let right = render(&tex, &K, c + Vector3::new(0.3, 0.0, 0.0));
+            let s = vo.step(&left, &right).unwrap();
+            assert!(s.lost.is_none() || k == 0, "frame {k}: {:?}", s.lost);
+            last = Some(s);
+        }
+        let s = last.unwrap();
+        assert!(s.inliers > 50, "{s:?}");
+        // T_world_cam of frame 3 is the camera centre 3 · step (no rotation).
+        let err = (s.T_world_cam.translation - step * 3.0).norm();
+        assert!(
+            err < 0.01,
+            "position error {err} m after {} m",
+            3.0 * step.norm()
+        );
+        let angle = s.T_world_cam.rotation.log().norm();
+        assert!(angle < 2e-3, "rotation {angle} rad");
+    }
+
+    #[test]
+    fn bad_rigs_and_images_are_errors() {
+        let K = Matrix3::new(300.0, 0.0, 159.5, 0.0, 300.0, 119.5, 0.0, 0.0, 1.0);
+        let bad = StereoRig { K, baseline_m: 0.0 };
+        assert!(StereoVo::new(bad, VoOptions::default()).is_err());
+        let rig = StereoRig { K, baseline_m: 0.3 };
+        let opts = VoOptions {
+            sigma_px: f64::NAN,
+            ..VoOptions::default()
+        };
+        assert!(StereoVo::new(rig, opts).is_err());
+        let mut vo = StereoVo::new(rig, VoOptions::default()).unwrap();
+        let tex = Texture::new(1);
+        let (a, b) = (tex.render(320, 240), tex.render(300, 240));
+        assert!(vo.step(&a, &b).unwrap_err().to_string().contains("differ"));
+        vo.step(&a, &a).unwrap();
+        let e = vo.step(&b, &b).unwrap_err().to_string();
+        assert!(e.contains("previous frame"), "{e}");
+    }
+
+    #[test]
+    fn a_textureless_frame_is_lost_and_the_sequence_goes_on() {
+        let K = Matrix3::new(300.0, 0.0, 159.5, 0.0, 300.0, 119.5, 0.0, 0.0, 1.0);
+        let rig = StereoRig { K, baseline_m: 0.3 };
+        let mut vo = StereoVo::new(rig, VoOptions::default()).unwrap();
+        let flat = GrayF32::from_fn(320, 240, |_, _| 0.5).unwrap();
+        vo.step(&flat, &flat).unwrap();
+        let s = vo.step(&flat, &flat).unwrap();
+        assert!(s.lost.is_some());
+        assert_eq!(s.T_world_cam, Se3::identity());
+    }
+}

@@ -135,3 +135,53 @@ fn a_bad_kitti_calibration_names_the_file_and_line() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn vo_on_the_first_kitti_frames_scored_by_eval() {
+    let Some(dir) = shared("vo/kitti_06_f000-050") else {
+        return;
+    };
+    let tmp = std::env::temp_dir().join(format!("roverloc-vo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).unwrap();
+    let est = tmp.join("est.txt");
+    let out = bin()
+        .args(["vo", "--max-frames", "8", "--json", "--out"])
+        .arg(&est)
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["frames"], 8);
+    assert_eq!(v["lost"], 0);
+    let text = std::fs::read_to_string(&est).unwrap();
+    assert_eq!(text.lines().count(), 8);
+    // The ground truth of the same 8 frames, scored by `roverloc eval`.
+    let gt_all = std::fs::read_to_string(dir.join("poses.txt")).unwrap();
+    let gt = tmp.join("gt.txt");
+    let first: Vec<&str> = gt_all.lines().take(8).collect();
+    std::fs::write(&gt, first.join("\n") + "\n").unwrap();
+    let out = bin()
+        .args(["eval", "--json", "--gt"])
+        .arg(&gt)
+        .arg("--est")
+        .arg(&est)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ate = r["ate_se3"]["error_m"]["rmse"].as_f64().unwrap();
+    println!("ATE over 8 frames (~8 m): {ate} m");
+    // Measured: all 51 frames 0.20 m (1.5 % drift over 10–50 m); 8 frames a few cm.
+    assert!(ate < 0.1, "ATE {ate} m");
+    let _ = std::fs::remove_dir_all(&tmp);
+}

@@ -73,6 +73,9 @@ pub struct VoArgs {
     /// Smallest stereo disparity of a point (pixels): farther points are left out.
     #[arg(long, default_value_t = VoOptions::default().min_disparity_px)]
     min_disparity: f64,
+    /// Only the first N frames (0: all).
+    #[arg(long, default_value_t = 0)]
+    max_frames: usize,
     /// Print a JSON summary (per-frame statistics and timing) on stdout.
     #[arg(long)]
     json: bool,
@@ -83,9 +86,12 @@ pub struct VoArgs {
 /// # Errors
 /// An unreadable sequence (file named), an unwritable output.
 pub fn run(args: &VoArgs) -> Result<ExitCode> {
-    let seq = match args.format {
+    let mut seq = match args.format {
         SequenceFormat::Kitti => KittiSequence::open(&args.sequence)?,
     };
+    if args.max_frames > 0 {
+        seq.frames.truncate(args.max_frames);
+    }
     let mut vo = StereoVo::new(
         StereoRig {
             K: seq.K,
