@@ -11,6 +11,17 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_roverloc"))
 }
 
+/// Runs the command, which must succeed, and parses its JSON standard output.
+fn run_json(cmd: &mut Command) -> Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn shared(sub: &str) -> Option<PathBuf> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data")
@@ -28,17 +39,11 @@ fn image_rotations_agree_with_the_onboard_attitude() {
     let Some(dir) = shared("vo/msl_curiosityvo_sol0555") else {
         return;
     };
-    let out = bin()
-        .args(["bench", "msl-rotation", "--json", "--data"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = run_json(
+        bin()
+            .args(["bench", "msl-rotation", "--json", "--data"])
+            .arg(&dir),
     );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let s = &v["summary"];
     println!("{s}");
     assert_eq!(s["frames"], 41);
@@ -82,17 +87,11 @@ fn pnp_methods_on_tracked_kitti_points() {
     let Some(dir) = shared("vo/kitti_06_f000-050") else {
         return;
     };
-    let out = bin()
-        .args(["bench", "kitti-pnp", "--json", "--max-pairs", "3", "--data"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = run_json(
+        bin()
+            .args(["bench", "kitti-pnp", "--json", "--max-pairs", "3", "--data"])
+            .arg(&dir),
     );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let s = &v["summary"];
     println!("{s}");
     assert_eq!(s["pairs"], 3);
@@ -145,18 +144,12 @@ fn vo_on_the_first_kitti_frames_scored_by_eval() {
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).unwrap();
     let est = tmp.join("est.txt");
-    let out = bin()
-        .args(["vo", "--max-frames", "8", "--json", "--out"])
-        .arg(&est)
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = run_json(
+        bin()
+            .args(["vo", "--max-frames", "8", "--json", "--out"])
+            .arg(&est)
+            .arg(&dir),
     );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["frames"], 8);
     assert_eq!(v["lost"], 0);
     let text = std::fs::read_to_string(&est).unwrap();
@@ -166,19 +159,13 @@ fn vo_on_the_first_kitti_frames_scored_by_eval() {
     let gt = tmp.join("gt.txt");
     let first: Vec<&str> = gt_all.lines().take(8).collect();
     std::fs::write(&gt, first.join("\n") + "\n").unwrap();
-    let out = bin()
-        .args(["eval", "--json", "--gt"])
-        .arg(&gt)
-        .arg("--est")
-        .arg(&est)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let r = run_json(
+        bin()
+            .args(["eval", "--json", "--gt"])
+            .arg(&gt)
+            .arg("--est")
+            .arg(&est),
     );
-    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
     let ate = r["ate_se3"]["error_m"]["rmse"].as_f64().unwrap();
     println!("ATE over 8 frames (~8 m): {ate} m");
     // Measured: all 51 frames 0.20 m (1.5 % drift over 10–50 m); 8 frames a few cm.
