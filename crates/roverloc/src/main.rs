@@ -29,6 +29,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// mimalloc instead of the system allocator: it keeps freed pages for reuse, where glibc
+/// returns each large buffer (an image, a pyramid level, a cost volume) with `munmap` and
+/// every thread pays a TLB shootdown for it (`roverloc vo` on KITTI spent 45 % of its time
+/// in the kernel so; 2.3× faster without).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Planetary-rover visual localization and terrain-based pose prediction.
 ///
 /// Examples:
