@@ -334,15 +334,22 @@ fn refine(resp: &GrayF32, c: &mut Corner) {
 pub fn refine_gradient(gx: &GrayF32, gy: &GrayF32, start: [f64; 2], r: i64) -> Option<[f64; 2]> {
     let mut q = start;
     let sigma = r as f64 / 2.0 + 0.5;
+    let n = (2 * r + 1) as usize;
+    // The Gaussian weight is separable: 2 (2r + 1) exponentials per iteration, not (2r + 1)².
+    let (mut wx, mut wy) = (vec![0.0f64; n], vec![0.0f64; n]);
+    let g = |e: f64| (-(e * e) / (2.0 * sigma * sigma)).exp();
     for _ in 0..10 {
         let (cx, cy) = (q[0].round() as i64, q[1].round() as i64);
+        for (i, d) in (-r..=r).enumerate() {
+            wx[i] = g((cx + d) as f64 - q[0]);
+            wy[i] = g((cy + d) as f64 - q[1]);
+        }
         let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-        for dy in -r..=r {
-            for dx in -r..=r {
+        for (j, dy) in (-r..=r).enumerate() {
+            for (i, dx) in (-r..=r).enumerate() {
                 let (x, y) = (cx + dx, cy + dy);
                 let (g1, g2) = (gx.get_checked(x, y)?, gy.get_checked(x, y)?);
-                let (ex, ey) = (x as f64 - q[0], y as f64 - q[1]);
-                let w = (-(ex * ex + ey * ey) / (2.0 * sigma * sigma)).exp();
+                let w = wx[i] * wy[j];
                 let (g1, g2) = (f64::from(g1), f64::from(g2));
                 let (gxx, gxy, gyy) = (w * g1 * g1, w * g1 * g2, w * g2 * g2);
                 a += gxx;

@@ -9,7 +9,8 @@
 //!
 //! Seed 004's PnP variant of stereo VO, frame to frame (the baseline row of issue 10; the
 //! keyframe / local-BA variant builds on it):
-//! 1. Stereo at frame `k`: Shi–Tomasi corners of the left image (grid-bucketed), tracked into
+//! 1. Stereo at frame `k`: Shi–Tomasi corners of the left image (grid-bucketed, at integer
+//!    pixels: the corner only places the KLT windows, which both later steps track from), tracked into
 //!    the right image with the pyramidal KLT and a forward–backward check; a corner is kept
 //!    when it stays on its row (`|Δy| ≤ max_row_error_px`, the images are rectified) with a
 //!    disparity `d ≥ min_disparity_px`, and becomes the point `Z = f b / d`,
@@ -39,7 +40,7 @@ use roverloc_geom::pnp::absolute_pose::{
 };
 use roverloc_geom::pnp::pld::{PldOptions, pld_pnp};
 use roverloc_image::GrayF32;
-use roverloc_image::corners::{CornerOptions, detect_corners};
+use roverloc_image::corners::{CornerOptions, SubPixel, detect_corners};
 use roverloc_image::klt::{KltOptions, track};
 use roverloc_image::pyramid::Pyramid;
 
@@ -186,6 +187,9 @@ impl StereoVo {
             &left.levels[0],
             &CornerOptions {
                 max_corners: self.opts.corners,
+                // The left corner only places the windows that the stereo and temporal KLT
+                // track from; its own sub-pixel position cancels out of both.
+                subpixel: SubPixel::None,
                 ..CornerOptions::default()
             },
         )
