@@ -32,7 +32,7 @@ pub struct KittiSequence {
 }
 
 /// The 12 numbers of a calib / poses row (an optional `NAME:` first).
-pub fn parse_row_3x4(line: &str, path: &Path, line_no: usize) -> Result<Matrix3x4<f64>, DataError> {
+fn parse_row_3x4(line: &str, path: &Path, line_no: usize) -> Result<Matrix3x4<f64>, DataError> {
     let what = format!("line {line_no}");
     let mut v = Vec::with_capacity(12);
     for t in line.split_whitespace().filter(|t| !t.ends_with(':')) {

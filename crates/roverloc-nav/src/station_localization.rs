@@ -293,8 +293,6 @@ pub struct StationLocalization {
     pub guided: bool,
     /// RANSAC inliers.
     pub inliers: usize,
-    /// The inlier matches: indices into A's and B's station points.
-    pub inlier_matches: Vec<(usize, usize)>,
     /// Seconds of the similarity stage (RANSAC + WTLS + Umeyama).
     pub time_similarity_s: f64,
     /// Seconds of the descriptor matching.
@@ -406,10 +404,8 @@ pub fn localize_stations(
 ) -> Result<StationLocalization, NavError> {
     let (a, b) = (sa.points, sb.points);
     let near = |p: &StationPoint| p.p_rover.norm() <= opts.max_range_m;
-    let ia: Vec<usize> = (0..a.len()).filter(|&i| near(&a[i])).collect();
-    let ib: Vec<usize> = (0..b.len()).filter(|&i| near(&b[i])).collect();
-    let a: Vec<&StationPoint> = ia.iter().map(|&i| &a[i]).collect();
-    let b: Vec<&StationPoint> = ib.iter().map(|&i| &b[i]).collect();
+    let a: Vec<&StationPoint> = a.iter().filter(|p| near(p)).collect();
+    let b: Vec<&StationPoint> = b.iter().filter(|p| near(p)).collect();
     let tm = std::time::Instant::now();
     let da: Vec<Descriptor> = a.iter().map(|p| p.descriptor).collect();
     let db: Vec<Descriptor> = b.iter().map(|p| p.descriptor).collect();
@@ -500,10 +496,6 @@ pub fn localize_stations(
         matches: m.len(),
         guided,
         inliers: idx.len(),
-        inlier_matches: idx
-            .iter()
-            .map(|&i| (ia[m[i].query], ib[m[i].train]))
-            .collect(),
         time_similarity_s,
         time_matching_s,
     })
@@ -534,15 +526,21 @@ pub struct LegCovariance {
     pub identity_sigma_rad: f64,
     /// Estimated factor on the image-noise variance (≥ 1).
     pub pixel_variance_factor: f64,
-    /// The part of [`LegCovariance::covariance`] from the range errors common to all points
-    /// of each station ([`LocalizeOptions::common_range_sigma_per_m`]).
-    pub common_range: Matrix6<f64>,
-    /// `σ_c ∂ξ/∂c_A`: the leg's response to A's common range error at its σ (so that
-    /// `common_range = g_A g_Aᵀ + g_B g_Bᵀ`); station B's `c` enters the next leg too, as its
-    /// A ([`crate::pipeline::localize_traverse`] chains that cross term).
+    /// `σ_c ∂ξ/∂c_A`: the leg's response to A's common range error at its σ; station B's `c`
+    /// enters the next leg too, as its A ([`crate::pipeline::localize_traverse`] chains that
+    /// cross term).
     pub common_range_a: nalgebra::Vector6<f64>,
     /// `σ_c ∂ξ/∂c_B`.
     pub common_range_b: nalgebra::Vector6<f64>,
+}
+
+impl LegCovariance {
+    /// The part of [`LegCovariance::covariance`] from the range errors common to all points
+    /// of each station ([`LocalizeOptions::common_range_sigma_per_m`]): `g_A g_Aᵀ + g_B g_Bᵀ`.
+    pub fn common_range(&self) -> Matrix6<f64> {
+        self.common_range_a * self.common_range_a.transpose()
+            + self.common_range_b * self.common_range_b.transpose()
+    }
 }
 
 /// The displacement `r² v = r d` of a point by a unit (1/m) common range error `c` (module
@@ -723,7 +721,6 @@ pub fn leg_covariance(
         sensitivity_b: Sb.rows(0, 6).into_owned(),
         identity_sigma_rad: var_id.sqrt(),
         pixel_variance_factor: k,
-        common_range: six(&DMatrix::from_fn(7, 7, |i, j| range[(i, j)])),
         common_range_a: nalgebra::Vector6::from_fn(|i, _| ga[i] * common_range_sigma_per_m),
         common_range_b: nalgebra::Vector6::from_fn(|i, _| gb[i] * common_range_sigma_per_m),
     })

@@ -133,6 +133,8 @@ struct Keyed {
 /// Frame-to-frame stereo VO (module doc). Feed the frames in order with [`StereoVo::step`].
 pub struct StereoVo {
     rig: StereoRig,
+    /// `K⁻¹`, pixels → normalized coordinates.
+    K_inv: Matrix3<f64>,
     opts: VoOptions,
     prev: Option<Keyed>,
     T_world_cam: Se3,
@@ -146,16 +148,14 @@ impl StereoVo {
     /// [`NavError::Vo`] for a non-positive focal length or baseline, or bad options.
     pub fn new(rig: StereoRig, opts: VoOptions) -> Result<Self, NavError> {
         let K = &rig.K;
-        if !(K[(0, 0)] > 0.0
-            && K[(1, 1)] > 0.0
-            && rig.baseline_m > 0.0
-            && rig.baseline_m.is_finite()
-            && K.try_inverse().is_some())
-        {
+        let K_inv = K.try_inverse().filter(|_| {
+            K[(0, 0)] > 0.0 && K[(1, 1)] > 0.0 && rig.baseline_m > 0.0 && rig.baseline_m.is_finite()
+        });
+        let Some(K_inv) = K_inv else {
             return Err(NavError::Vo(
                 "stereo rig: focal lengths and baseline must be positive".into(),
             ));
-        }
+        };
         if !(opts.sigma_px > 0.0 && opts.threshold_sigmas > 0.0 && opts.min_disparity_px > 0.0) {
             return Err(NavError::Vo(
                 "options: sigma_px, threshold_sigmas and min_disparity_px must be positive".into(),
@@ -163,6 +163,7 @@ impl StereoVo {
         }
         Ok(Self {
             rig,
+            K_inv,
             opts,
             prev: None,
             T_world_cam: Se3::identity(),
@@ -237,8 +238,7 @@ impl StereoVo {
         if tracked < self.opts.min_inliers {
             return Err(format!("{tracked} tracked points with depth"));
         }
-        let K = &self.rig.K;
-        let Kinv = K.try_inverse().ok_or("singular camera matrix")?;
+        let (K, Kinv) = (&self.rig.K, &self.K_inv);
         let obs: Vec<Vector2<f64>> = u
             .iter()
             .map(|x| {

@@ -7,6 +7,9 @@ use std::process::Command;
 
 use serde_json::Value;
 
+mod common;
+use common::run_json;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_roverloc"))
 }
@@ -49,21 +52,15 @@ fn json_and_table_on_a_known_scale_drift() {
     let dir = scratch("kitti");
     let gt = write(&dir, "gt.txt", &kitti(250, 1.0));
     let est = write(&dir, "est.txt", &kitti(250, 1.01));
-    let out = bin()
-        .args(["eval", "--gt"])
-        .arg(&gt)
-        .arg("--est")
-        .arg(&est)
-        .args(["--json", "--rpe-deltas", "1,10,300", "--out"])
-        .arg(dir.join("report.json"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = run_json(
+        bin()
+            .args(["eval", "--gt"])
+            .arg(&gt)
+            .arg("--est")
+            .arg(&est)
+            .args(["--json", "--rpe-deltas", "1,10,300", "--out"])
+            .arg(dir.join("report.json")),
     );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["poses"], 250);
     // 1 % long: Sim(3) removes it (scale 1/1.01), and t_err ≈ 1 % (chord / L ≲ 1).
     assert!(v["ate_sim3"]["error_m"]["rmse"].as_f64().unwrap() < 1e-9);
@@ -117,19 +114,13 @@ fn tum_pair_is_associated_by_time() {
             ));
         }
     }
-    let out = bin()
-        .args(["eval", "--format", "tum", "--json", "--gt"])
-        .arg(write(&dir, "gt.tum", &g))
-        .arg("--est")
-        .arg(write(&dir, "est.tum", &e))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = run_json(
+        bin()
+            .args(["eval", "--format", "tum", "--json", "--gt"])
+            .arg(write(&dir, "gt.tum", &g))
+            .arg("--est")
+            .arg(write(&dir, "est.tum", &e)),
     );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["poses"], 20);
     assert!(v["ate_se3"]["error_m"]["rmse"].as_f64().unwrap() < 1e-12);
     assert!(v["kitti_drift_short"].is_null() && v["kitti_drift"].is_null());

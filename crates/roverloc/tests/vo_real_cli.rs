@@ -1,42 +1,21 @@
-//! The real-data VO checks: `roverloc bench msl-rotation` on the Curiosity drive frames and
-//! `roverloc bench kitti-pnp` on the KITTI 06 excerpt in `../shared/data/vo`
-//! (skipped with a message when the folder is absent), and their errors on bad input.
+//! The real-data VO checks in `../shared/data/vo` (skipped with a message when the folder is
+//! absent): `roverloc bench msl-rotation` on the Curiosity drive frames, `roverloc bench
+//! kitti-pnp` and `roverloc vo` (scored by `roverloc eval`) on the KITTI 06 excerpt; and
+//! their errors on bad input.
 
 use std::path::PathBuf;
 use std::process::Command;
 
-use serde_json::Value;
+mod common;
+use common::{run_json, shared_data};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_roverloc"))
 }
 
-/// Runs the command, which must succeed, and parses its JSON standard output.
-fn run_json(cmd: &mut Command) -> Value {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn shared(sub: &str) -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(sub);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        println!("SKIP: shared data folder {} not found", dir.display());
-        None
-    }
-}
-
 #[test]
 fn image_rotations_agree_with_the_onboard_attitude() {
-    let Some(dir) = shared("vo/msl_curiosityvo_sol0555") else {
+    let Some(dir) = shared_data("vo/msl_curiosityvo_sol0555") else {
         return;
     };
     let v = run_json(
@@ -84,7 +63,7 @@ fn bad_folders_are_clear_errors() {
 
 #[test]
 fn pnp_methods_on_tracked_kitti_points() {
-    let Some(dir) = shared("vo/kitti_06_f000-050") else {
+    let Some(dir) = shared_data("vo/kitti_06_f000-050") else {
         return;
     };
     let v = run_json(
@@ -137,7 +116,7 @@ fn a_bad_kitti_calibration_names_the_file_and_line() {
 
 #[test]
 fn vo_on_the_first_kitti_frames_scored_by_eval() {
-    let Some(dir) = shared("vo/kitti_06_f000-050") else {
+    let Some(dir) = shared_data("vo/kitti_06_f000-050") else {
         return;
     };
     let tmp = std::env::temp_dir().join(format!("roverloc-vo-{}", std::process::id()));

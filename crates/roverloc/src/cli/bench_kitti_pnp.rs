@@ -32,7 +32,6 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use roverloc_data::KittiSequence;
-use roverloc_data::kitti::parse_row_3x4;
 use roverloc_geom::lie::Se3;
 use roverloc_geom::relpose::rotation_angle_between;
 use roverloc_image::GrayF32;
@@ -41,6 +40,7 @@ use roverloc_image::io::read_gray;
 use roverloc_image::klt::{KltOptions, track};
 use roverloc_image::pyramid::Pyramid;
 use roverloc_image::sgm::{SgmMatcher, SgmOptions};
+use roverloc_nav::trajectory_io::{TrajectoryFormat, read_trajectory};
 use serde_json::{Value, json};
 
 use super::solve::pnp::{PnpProblem, pose_by_method};
@@ -91,17 +91,15 @@ fn read_poses(path: &Path) -> Result<Vec<Se3>> {
     if !path.exists() {
         return Ok(vec![]);
     }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            let what = format!("{}:{}", path.display(), i + 1);
-            let m = parse_row_3x4(l, path, i + 1)?;
+    let traj = read_trajectory(path, TrajectoryFormat::Kitti)?;
+    traj.T_world_body
+        .iter()
+        .zip(&traj.lines)
+        .map(|(m, line)| {
             let r = m.fixed_view::<3, 3>(0, 0).into_owned();
-            let t = m.column(3).into_owned();
-            Se3::from_rt(&r, &t).with_context(|| format!("{what}: not a rotation"))
+            let t = m.fixed_view::<3, 1>(0, 3).into_owned();
+            Se3::from_rt(&r, &t)
+                .with_context(|| format!("{}:{line}: not a rotation", path.display()))
         })
         .collect()
 }
@@ -110,20 +108,25 @@ fn image(seq: &KittiSequence, cam: u32, k: usize) -> Result<GrayF32> {
     Ok(read_gray(seq.image_path(cam, k))?.0)
 }
 
-/// Mean reprojection error (pixels) of `T_cam_world` on the problem's points.
-fn reprojection_px(K: &Matrix3<f64>, T: &Se3, p: &[Vector3<f64>], px: &[Vector2<f64>]) -> f64 {
-    let sum: f64 = p
-        .iter()
-        .zip(px)
-        .map(|(x, u)| {
-            let c = K * T.transform_point(x);
-            if c.z <= 0.0 {
-                return f64::INFINITY;
-            }
-            (Vector2::new(c.x / c.z, c.y / c.z) - u).norm()
-        })
-        .sum();
-    sum / p.len().max(1) as f64
+/// Reprojection error (pixels) of `T_cam_world` at each point (infinite behind the camera).
+fn reprojection_errors_px<'a>(
+    K: &'a Matrix3<f64>,
+    T: &'a Se3,
+    p: &'a [Vector3<f64>],
+    px: &'a [Vector2<f64>],
+) -> impl Iterator<Item = f64> + 'a {
+    p.iter().zip(px).map(move |(x, u)| {
+        let c = K * T.transform_point(x);
+        if c.z <= 0.0 {
+            return f64::INFINITY;
+        }
+        (Vector2::new(c.x / c.z, c.y / c.z) - u).norm()
+    })
+}
+
+/// Mean of [`reprojection_errors_px`].
+fn mean_reprojection_px(K: &Matrix3<f64>, T: &Se3, p: &[Vector3<f64>], px: &[Vector2<f64>]) -> f64 {
+    reprojection_errors_px(K, T, p, px).sum::<f64>() / p.len().max(1) as f64
 }
 
 /// Runs `roverloc bench kitti-pnp`.
@@ -227,10 +230,10 @@ pub fn run(args: &BenchKittiPnpArgs) -> Result<ExitCode> {
             }
         };
         // Inliers of the robust pose: reprojection within 4 σ.
-        let inl: Vec<usize> = (0..p_world.len())
-            .filter(|&i| {
-                reprojection_px(&K, &T_ransac, &p_world[i..=i], &px[i..=i]) <= 4.0 * args.sigma_px
-            })
+        let inl: Vec<usize> = reprojection_errors_px(&K, &T_ransac, &p_world, &px)
+            .enumerate()
+            .filter(|&(_, e)| e <= 4.0 * args.sigma_px)
+            .map(|(i, _)| i)
             .collect();
         let pw: Vec<Vector3<f64>> = inl.iter().map(|&i| p_world[i]).collect();
         let ux: Vec<Vector2<f64>> = inl.iter().map(|&i| px[i]).collect();
@@ -243,7 +246,8 @@ pub fn run(args: &BenchKittiPnpArgs) -> Result<ExitCode> {
                 m.to_string(),
                 match pose_by_method(m, &problem, false, 4.0) {
                     Ok(T) => {
-                        let mut v = json!({"reprojection_px": reprojection_px(&K, &T, &pw, &ux)});
+                        let mut v =
+                            json!({"reprojection_px": mean_reprojection_px(&K, &T, &pw, &ux)});
                         if let Some(g) = &gt {
                             v["rotation_error_deg"] =
                                 json!(rotation_angle_between(&T.r(), &g.r()).to_degrees());
