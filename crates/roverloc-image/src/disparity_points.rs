@@ -137,6 +137,7 @@ mod tests {
             confidence: Image::filled(3, 2, 0.5).unwrap(),
             status,
             searched_fraction: 1.0,
+            timing: Default::default(),
         };
         let rig = NormalCaseStereo::new(0.4, 800.0).unwrap();
         let pts = disparity_points(&map, &rig, [1.0, 0.5], 0.1, 1.0).unwrap();

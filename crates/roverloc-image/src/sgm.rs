@@ -101,6 +101,10 @@ pub struct SgmOptions {
     /// around it (module docs, "Row limits"); worth it when the range is large and the
     /// scene's depth varies with the row (a camera looking down at terrain).
     pub coarse_row_limits: bool,
+    /// Search each pixel only in a window of disparities around what a half-resolution
+    /// pass finds near it (module docs, "Pixel windows"; tSGM). Takes precedence over
+    /// [`SgmOptions::coarse_row_limits`].
+    pub coarse_windows: bool,
 }
 
 impl Default for SgmOptions {
@@ -119,6 +123,7 @@ impl Default for SgmOptions {
             sigma_scale: 4.0,
             sigma_min: 0.1,
             coarse_row_limits: false,
+            coarse_windows: false,
         }
     }
 }
@@ -179,8 +184,23 @@ pub struct DisparityMap {
     /// Status of each pixel.
     pub status: Image<PixelStatus>,
     /// Fraction of the `width × height × max_disparity` cost volume searched (below 1 with
-    /// [`SgmOptions::coarse_row_limits`]).
+    /// [`SgmOptions::coarse_row_limits`] or [`SgmOptions::coarse_windows`]).
     pub searched_fraction: f64,
+    /// Where the time went.
+    pub timing: SgmTiming,
+}
+
+/// Wall time of the stages of one [`SgmMatcher::compute`] (seconds).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SgmTiming {
+    /// The half-resolution pass of the row limits or pixel windows.
+    pub coarse_s: f64,
+    /// Census transforms and the reversed right rows.
+    pub census_s: f64,
+    /// Cost aggregation along the paths and the winner-take-all.
+    pub aggregation_s: f64,
+    /// Median, left–right check, speckles, holes.
+    pub post_s: f64,
 }
 
 impl DisparityMap {
@@ -297,15 +317,22 @@ impl SgmMatcher {
         }
         let nd = opts.max_disparity;
         let dp = padded_disparities(nd);
-        let lim = if opts.coarse_row_limits {
-            coarse_row_limits(left, right, opts)?
+        let t0 = std::time::Instant::now();
+        let layout = if opts.coarse_windows {
+            match coarse_windows(left, right, opts)? {
+                Some((lo, lanes)) => Layout::windows(w, vec![nd; h], lo, &lanes),
+                None => Layout::rows(w, vec![nd; h]),
+            }
+        } else if opts.coarse_row_limits {
+            Layout::rows(w, coarse_row_limits(left, right, opts)?)
         } else {
-            vec![nd; h]
+            Layout::rows(w, vec![nd; h])
         };
-        let layout = Layout::new(w, &lim);
+        let t1 = std::time::Instant::now();
         let (cl, cr) = rayon::join(|| census_9x7(&l8), || census_9x7(&r8));
         let rrev = reversed_rows(&cr, w, dp);
         drop(cr);
+        let t2 = std::time::Instant::now();
         let ctx = Ctx {
             cl: &cl,
             rrev: &rrev,
@@ -356,8 +383,16 @@ impl SgmMatcher {
                 Costs::Reuse(cost),
             ));
         }
-        let searched = ctx.layout.lim.iter().sum::<usize>() as f64 / (h * nd) as f64;
-        Ok(post_process(out, w, h, opts, searched))
+        let searched = ctx.layout.searched() as f64 / (w * h * nd) as f64;
+        let t3 = std::time::Instant::now();
+        let mut map = post_process(out, w, h, opts, searched);
+        map.timing = SgmTiming {
+            coarse_s: (t1 - t0).as_secs_f64(),
+            census_s: (t2 - t1).as_secs_f64(),
+            aggregation_s: (t3 - t2).as_secs_f64(),
+            post_s: t3.elapsed().as_secs_f64(),
+        };
+        Ok(map)
     }
 }
 
@@ -379,6 +414,7 @@ fn coarse_row_limits(
         max_disparity: nd.div_ceil(2).min(cl.width() as usize),
         fill_holes: false,
         coarse_row_limits: false,
+        coarse_windows: false,
         ..opts.clone()
     };
     let coarse = match SgmMatcher::new(copts).compute(&cl, &cr) {
@@ -404,6 +440,115 @@ fn coarse_row_limits(
                 })
         })
         .collect())
+}
+
+/// Neighbourhood radius (half-resolution pixels) of the coarse disparities that set a
+/// pixel's window ([`coarse_windows`]).
+const WINDOW_RADIUS: usize = 2;
+
+/// Margin (full-resolution pixels) added on both sides of a pixel's window, for the
+/// coarse pass's quantisation and the detail it misses.
+const WINDOW_MARGIN_PX: isize = 4;
+
+/// The per-pixel search windows (module docs, "Pixel windows"): `(lo, lanes)` of each
+/// full-resolution pixel from the smallest and largest disparity of the (hole-filled)
+/// half-resolution pass within [`WINDOW_RADIUS`] of it; the whole range where that
+/// neighbourhood has no disparity at all. `None` when the half-resolution pair cannot be
+/// matched (textureless after quantisation): the full pass searches everything.
+fn coarse_windows(
+    left: &GrayF32,
+    right: &GrayF32,
+    opts: &SgmOptions,
+) -> Result<Option<(Vec<u16>, Vec<u16>)>, SgmError> {
+    let (w, h, nd) = (
+        left.width() as usize,
+        left.height() as usize,
+        opts.max_disparity,
+    );
+    let dp = padded_disparities(nd);
+    let (cl, cr) = rayon::join(|| pyr_down(left), || pyr_down(right));
+    let copts = SgmOptions {
+        max_disparity: nd.div_ceil(2).min(cl.width() as usize),
+        fill_holes: true,
+        coarse_row_limits: false,
+        coarse_windows: false,
+        ..opts.clone()
+    };
+    let coarse = match SgmMatcher::new(copts).compute(&cl, &cr) {
+        Ok(m) => m,
+        Err(SgmError::Textureless { .. }) => return Ok(None),
+        Err(e) => return Err(e),
+    };
+    let (cw, ch) = (
+        coarse.disparity.width() as usize,
+        coarse.disparity.height() as usize,
+    );
+    let (mn, mx) = min_max_filter(coarse.disparity.data(), cw, ch, WINDOW_RADIUS);
+    let mut lo = vec![0u16; w * h];
+    let mut lanes = vec![0u16; w * h];
+    for y in 0..h {
+        let crow = (y / 2).min(ch - 1) * cw;
+        for x in 0..w {
+            let c = crow + (x / 2).min(cw - 1);
+            let (a, b) = if mn[c].is_finite() {
+                let a = (2.0 * mn[c]).floor() as isize - WINDOW_MARGIN_PX;
+                let b = (2.0 * mx[c]).ceil() as isize + WINDOW_MARGIN_PX;
+                (
+                    a.clamp(0, nd as isize - 1) as usize,
+                    b.clamp(0, nd as isize - 1) as usize,
+                )
+            } else {
+                (0, nd - 1)
+            };
+            let (a, b) = (a.min(b), a.max(b));
+            let n = padded_disparities(b - a + 1).min(dp);
+            // The padding shared on both sides, inside the range, starting at most at x
+            // (the lanes above x have no right pixel).
+            let start = a.saturating_sub((n - (b - a + 1)) / 2).min(dp - n).min(x);
+            let i = y * w + x;
+            lo[i] = start as u16;
+            lanes[i] = n as u16;
+        }
+    }
+    Ok(Some((lo, lanes)))
+}
+
+/// Smallest and largest finite value within `r` pixels (a square window) of each pixel;
+/// NaN where the window has none. Separable: rows, then columns.
+fn min_max_filter(v: &[f32], w: usize, h: usize, r: usize) -> (Vec<f32>, Vec<f32>) {
+    let (mut rmin, mut rmax) = (vec![f32::NAN; w * h], vec![f32::NAN; w * h]);
+    for y in 0..h {
+        let row = &v[y * w..(y + 1) * w];
+        for x in 0..w {
+            let win = &row[x.saturating_sub(r)..(x + r + 1).min(w)];
+            let (a, b) = finite_min_max(win.iter().copied());
+            rmin[y * w + x] = a;
+            rmax[y * w + x] = b;
+        }
+    }
+    let (mut mn, mut mx) = (vec![f32::NAN; w * h], vec![f32::NAN; w * h]);
+    for y in 0..h {
+        let ys = y.saturating_sub(r)..(y + r + 1).min(h);
+        for x in 0..w {
+            let (a, _) = finite_min_max(ys.clone().map(|yy| rmin[yy * w + x]));
+            let (_, b) = finite_min_max(ys.clone().map(|yy| rmax[yy * w + x]));
+            mn[y * w + x] = a;
+            mx[y * w + x] = b;
+        }
+    }
+    (mn, mx)
+}
+
+/// `(min, max)` of the finite values, NaN if none.
+fn finite_min_max(it: impl Iterator<Item = f32>) -> (f32, f32) {
+    it.filter(|v| v.is_finite())
+        .fold((f32::NAN, f32::NAN), |(a, b), v| {
+            if a.is_nan() {
+                (v, v)
+            } else {
+                (a.min(v), b.max(v))
+            }
+        })
 }
 
 /// Where a sweep gets its matching costs.
@@ -441,14 +586,15 @@ impl Kernel for WtaRow<'_> {
     #[inline(always)]
     fn run(mut self) {
         let (w, lay) = (self.ctx.w, &self.ctx.layout);
-        let mut total = vec![0u16; lay.lanes[self.y]];
+        let mut total = vec![0u16; self.ctx.dp];
         let mut rkey = vec![u32::MAX; w];
         for x in (0..w).rev() {
-            let b = lay.block(x, self.y);
+            let b = lay.block(self.y * w + x);
+            let total = &mut total[..b.len()];
             for ((t, a), b) in total.iter_mut().zip(&self.down[b.clone()]).zip(&self.up[b]) {
                 *t = a + b;
             }
-            wta_pixel(self.ctx, &total, x, self.y, &mut rkey, &mut self.row);
+            wta_pixel(self.ctx, total, x, self.y, &mut rkey, &mut self.row);
         }
         finish_right(&rkey, self.row.right);
     }
@@ -469,30 +615,48 @@ struct Ctx<'a> {
     opts: &'a SgmOptions,
 }
 
-/// Where each pixel's disparities live in the cost and sum volumes: row `y` searches
-/// `d < lim[y]` (at most `max_disparity`) in `lanes[y]` slots (`lim[y]` rounded up to 16),
-/// its pixels one after the other from `off[y]`.
+/// Where each pixel's disparities live in the cost and sum volumes: pixel `p = y w + x`
+/// searches the `lanes` disparities `lo[p] … lo[p] + lanes − 1` (`lanes` a multiple of 16,
+/// `lo[p] + lanes ≤` the padded range), of which those below `lim[y]` (at most
+/// `max_disparity`) and at most `x` have a right pixel; its entries are `off[p] … off[p + 1]`.
 struct Layout {
     lim: Vec<usize>,
-    lanes: Vec<usize>,
+    lo: Vec<u16>,
     off: Vec<usize>,
 }
 
 impl Layout {
-    fn new(w: usize, lim: &[usize]) -> Self {
-        let lanes: Vec<usize> = lim.iter().map(|&d| padded_disparities(d)).collect();
-        let mut off = Vec::with_capacity(lim.len() + 1);
+    /// Every pixel of row `y` searches `d < lim[y]` (module docs, "Row limits").
+    fn rows(w: usize, lim: Vec<usize>) -> Self {
+        let mut off = Vec::with_capacity(w * lim.len() + 1);
         let mut o = 0;
-        for &n in &lanes {
-            off.push(o);
-            o += w * n;
+        for &d in &lim {
+            let n = padded_disparities(d);
+            for _ in 0..w {
+                off.push(o);
+                o += n;
+            }
         }
         off.push(o);
         Self {
-            lim: lim.to_vec(),
-            lanes,
+            lo: vec![0; off.len() - 1],
+            lim,
             off,
         }
+    }
+
+    /// Pixel `p` searches `lanes[p]` disparities from `lo[p]` (module docs, "Pixel
+    /// windows").
+    fn windows(w: usize, lim: Vec<usize>, lo: Vec<u16>, lanes: &[u16]) -> Self {
+        debug_assert_eq!(lo.len(), w * lim.len());
+        let mut off = Vec::with_capacity(lanes.len() + 1);
+        let mut o = 0;
+        for &n in lanes {
+            off.push(o);
+            o += usize::from(n);
+        }
+        off.push(o);
+        Self { lim, lo, off }
     }
 
     /// Entries of the cost and sum volumes.
@@ -500,12 +664,21 @@ impl Layout {
         self.off[self.off.len() - 1]
     }
 
-    /// The volume range of pixel `(x, y)`.
+    /// The volume range of pixel `p`.
     #[inline(always)]
-    fn block(&self, x: usize, y: usize) -> std::ops::Range<usize> {
-        let n = self.lanes[y];
-        let o = self.off[y] + x * n;
-        o..o + n
+    fn block(&self, p: usize) -> std::ops::Range<usize> {
+        self.off[p]..self.off[p + 1]
+    }
+
+    /// Disparities searched below the row limits, over all pixels.
+    fn searched(&self) -> usize {
+        let w = self.lo.len() / self.lim.len().max(1);
+        (0..self.lo.len())
+            .map(|p| {
+                let lo = usize::from(self.lo[p]);
+                (lo + self.off[p + 1] - self.off[p]).min(self.lim[p / w]) - lo.min(self.lim[p / w])
+            })
+            .sum()
     }
 }
 
@@ -588,41 +761,107 @@ fn p2_table(opts: &SgmOptions) -> [i16; 256] {
     t
 }
 
-/// One path step at one pixel: `out[1..=n] = L(p, ·)` from `prev[0..n+2]` (with the
-/// sentinels at both ends); returns `min_d L(p, d)`.
+/// The four path steps of a sweep at one pixel, fused into one pass over its `n`
+/// disparities: `out[k][1..=n] = L_k(p, ·)` from `prev[k][0..n + 2]` (the previous
+/// pixel's values one disparity below to one above the window, sentinels where it has
+/// none), and `acc = add + Σ_k L_k` (`add` only with `ADD`). Returns `min_d L_k(p, d)`.
 #[inline(always)]
-fn step(cost: &[u8], prev: &[i16], prev_min: i16, p1: i16, p2: i16, out: &mut [i16]) -> i16 {
+fn step4<const ADD: bool>(
+    cost: &[u8],
+    prev: [&[i16]; 4],
+    prev_min: [i16; 4],
+    p1: i16,
+    p2: [i16; 4],
+    out: [&mut [i16]; 4],
+    acc: &mut [u16],
+    add: &[u16],
+) -> [i16; 4] {
     let n = cost.len();
-    let (lo, mid, hi) = (&prev[..n], &prev[1..n + 1], &prev[2..n + 2]);
-    let out = &mut out[1..n + 1];
-    let base = prev_min + p2;
-    let mut mn = i16::MAX;
+    let [q0, q1, q2, q3] = prev;
+    let (a0, m0, b0) = (&q0[..n], &q0[1..n + 1], &q0[2..n + 2]);
+    let (a1, m1, b1) = (&q1[..n], &q1[1..n + 1], &q1[2..n + 2]);
+    let (a2, m2, b2) = (&q2[..n], &q2[1..n + 1], &q2[2..n + 2]);
+    let (a3, m3, b3) = (&q3[..n], &q3[1..n + 1], &q3[2..n + 2]);
+    let [o0, o1, o2, o3] = out;
+    let (o0, o1, o2, o3) = (
+        &mut o0[1..n + 1],
+        &mut o1[1..n + 1],
+        &mut o2[1..n + 1],
+        &mut o3[1..n + 1],
+    );
+    let acc = &mut acc[..n];
+    let add = &add[..if ADD { n } else { 0 }];
+    let base = [
+        prev_min[0] + p2[0],
+        prev_min[1] + p2[1],
+        prev_min[2] + p2[2],
+        prev_min[3] + p2[3],
+    ];
+    let mut mn = [i16::MAX; 4];
     for i in 0..n {
-        let v = mid[i].min(lo[i].min(hi[i]) + p1).min(base) - prev_min;
-        let l = i16::from(cost[i]) + v;
-        out[i] = l;
-        mn = mn.min(l);
+        let c = i16::from(cost[i]);
+        let l0 = c + m0[i].min(a0[i].min(b0[i]) + p1).min(base[0]) - prev_min[0];
+        let l1 = c + m1[i].min(a1[i].min(b1[i]) + p1).min(base[1]) - prev_min[1];
+        let l2 = c + m2[i].min(a2[i].min(b2[i]) + p1).min(base[2]) - prev_min[2];
+        let l3 = c + m3[i].min(a3[i].min(b3[i]) + p1).min(base[3]) - prev_min[3];
+        o0[i] = l0;
+        o1[i] = l1;
+        o2[i] = l2;
+        o3[i] = l3;
+        mn[0] = mn[0].min(l0);
+        mn[1] = mn[1].min(l1);
+        mn[2] = mn[2].min(l2);
+        mn[3] = mn[3].min(l3);
+        let sum = (l0 + l1 + l2 + l3) as u16;
+        acc[i] = if ADD { add[i] + sum } else { sum };
     }
     mn
 }
 
-/// A row of path costs: `(width + 2)` slots of `dp + 2` values (sentinels at both ends of
-/// each slot; slot 0 and `width + 1` are the "outside" neighbours, always zero).
+/// Readies a path slot (holding window `win`) for a pixel's window `(lo, n)`: the old
+/// window's values back to [`BIG`]; returns the slot's part `lo .. lo + n + 2`.
+#[inline(always)]
+fn open_window<'a>(
+    slot: &'a mut [i16],
+    win: &mut (usize, usize),
+    lo: usize,
+    n: usize,
+) -> &'a mut [i16] {
+    if *win != (lo, n) {
+        slot[win.0 + 1..win.0 + win.1 + 1].fill(BIG);
+        *win = (lo, n);
+    }
+    &mut slot[lo..lo + n + 2]
+}
+
+/// A row of path costs: `(width + 2)` slots of `dp + 2` values, indexed by disparity + 1.
+/// An inside slot holds its pixel's window (`win`: first disparity, lanes) and
+/// [`BIG`] everywhere else, so a neighbour with another window reads sentinels beyond
+/// this one; slots 0 and `width + 1` are the "outside" neighbours, all zero (as is a
+/// row built by [`PathRow::zeros`], the missing row before the first).
 struct PathRow {
     l: Vec<i16>,
     min: Vec<i16>,
+    win: Vec<(usize, usize)>,
 }
 
 impl PathRow {
     fn new(width: usize, dp: usize) -> Self {
-        let mut l = vec![0i16; (width + 2) * (dp + 2)];
-        for slot in l.chunks_exact_mut(dp + 2).skip(1).take(width) {
-            slot[0] = BIG;
-            slot[dp + 1] = BIG;
-        }
+        let mut l = vec![BIG; (width + 2) * (dp + 2)];
+        l[..dp + 2].fill(0);
+        l[(width + 1) * (dp + 2)..].fill(0);
         Self {
             l,
             min: vec![0; width + 2],
+            win: vec![(0, 0); width + 2],
+        }
+    }
+
+    fn zeros(width: usize, dp: usize) -> Self {
+        Self {
+            l: vec![0; (width + 2) * (dp + 2)],
+            min: vec![0; width + 2],
+            win: vec![(0, 0); width + 2],
         }
     }
 }
@@ -650,33 +889,20 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         PathRow::new(w, dp),
         PathRow::new(w, dp),
     ];
-    let mut first = PathRow::new(w, dp); // zeros: the (missing) row before the first
-    let mut hprev = vec![0i16; s];
-    let mut hcur = vec![0i16; s];
-    hcur[0] = BIG;
-    hcur[dp + 1] = BIG;
+    let first = PathRow::zeros(w, dp);
+    // The horizontal path's previous and current pixels (slot 1 of a one-pixel row).
+    let mut hprev = PathRow::new(1, dp);
+    let mut hcur = PathRow::new(1, dp);
+    let hzero = vec![0i16; s];
     let mut cbuf = vec![0u8; dp];
     let mut total = vec![0u16; dp];
     let mut rkey = vec![u32::MAX; w];
     let xstep: isize = if down { 1 } else { -1 };
-    for slot in first.l.chunks_exact_mut(s) {
-        slot.fill(0);
-    }
     for yi in 0..h {
         let y = if down { yi } else { h - 1 - yi };
         let py = if down { y.wrapping_sub(1) } else { y + 1 }; // previous row (if any)
         let has_prev_row = py < h;
         let rrow = &ctx.rrev[y * (w + dp)..(y + 1) * (w + dp)];
-        // This row's lanes, and the next row's (in sweep order), which will read this row's
-        // path costs up to its own last lane + 1: those must be sentinels here.
-        let n = lay.lanes[y];
-        let n_next = if down { y + 1 } else { y.wrapping_sub(1) };
-        let n_next = lay.lanes.get(n_next).copied().unwrap_or(n);
-        let fill_to = n.max(n_next) + 2;
-        hprev.fill(0);
-        hprev[0] = BIG;
-        hprev[n + 1] = BIG;
-        hcur[n + 1] = BIG;
         let mut hmin = 0i16;
         if raw.is_some() {
             rkey.fill(u32::MAX);
@@ -685,75 +911,70 @@ fn sweep(ctx: &Ctx<'_>, down: bool, sink: Sink<'_>, mut costs: Costs<'_>) {
         for xi in 0..w {
             let x = if down { xi } else { w - 1 - xi };
             let p = y * w + x;
-            let valid = lay.lim[y].min(x + 1);
-            let blk = lay.block(x, y);
+            let blk = lay.block(p);
+            let (n, lo) = (blk.len(), usize::from(lay.lo[p]));
+            let valid = lay.lim[y].min(x + 1).saturating_sub(lo);
             let cost: &[u8] = match &mut costs {
                 Costs::Compute => {
-                    hamming_costs(ctx.cl[p], rrow, w, x, valid, &mut cbuf[..n]);
+                    hamming_costs(ctx.cl[p], rrow, w, x - lo, valid, &mut cbuf[..n]);
                     &cbuf[..n]
                 }
                 Costs::Keep(buf) => {
                     let c = &mut buf[blk.clone()];
-                    hamming_costs(ctx.cl[p], rrow, w, x, valid, c);
+                    hamming_costs(ctx.cl[p], rrow, w, x - lo, valid, c);
                     c
                 }
                 Costs::Reuse(buf) => &buf[blk.clone()],
             };
             let ip = img[p];
             let p2_at = |q: usize| p2_lut[usize::from(ip.abs_diff(img[q]))];
-            // Horizontal path from x − xstep.
-            let p2h = if xi > 0 {
-                p2_at((p as isize - xstep) as usize)
+            // The horizontal path from x − xstep; the vertical and diagonal paths from the
+            // previous row: x, x − xstep, x + xstep.
+            let (hp, p2h) = if xi > 0 {
+                (&hprev.l[s..2 * s], p2_at((p as isize - xstep) as usize))
             } else {
-                p2_lut[0]
+                (&hzero[..], p2_lut[0])
             };
-            let mh = step(cost, &hprev, hmin, p1, p2h, &mut hcur);
-            // Vertical and diagonal paths from the previous row: x, x − xstep, x + xstep.
+            let mut prev_s: [&[i16]; 4] = [&hp[lo..lo + n + 2]; 4];
+            let (mut prev_min, mut p2) = ([hmin; 4], [p2h; 4]);
+            let pr = if has_prev_row {
+                [&prev[0], &prev[1], &prev[2]]
+            } else {
+                [&first; 3]
+            };
             for (k, off) in [0isize, -xstep, xstep].into_iter().enumerate() {
                 let qx = x as isize + off; // may be −1 or w: the zero outside slots
                 let slot = (qx + 1) as usize;
                 let inside = qx >= 0 && (qx as usize) < w;
-                let (pr, cu) = if has_prev_row {
-                    (&prev[k], &mut cur[k])
-                } else {
-                    (&first, &mut cur[k])
-                };
-                let p2 = if has_prev_row && inside {
+                prev_s[k + 1] = &pr[k].l[slot * s + lo..slot * s + lo + n + 2];
+                prev_min[k + 1] = pr[k].min[slot];
+                p2[k + 1] = if has_prev_row && inside {
                     p2_at(py * w + qx as usize)
                 } else {
                     p2_lut[0]
                 };
-                let out = &mut cu.l[(x + 1) * s..(x + 2) * s];
-                let m = step(
-                    cost,
-                    &pr.l[slot * s..(slot + 1) * s],
-                    pr.min[slot],
-                    p1,
-                    p2,
-                    out,
-                );
-                out[n + 1..fill_to].fill(BIG);
-                cu.min[x + 1] = m;
             }
-            let o = (x + 1) * s + 1;
-            let (lh, lv, ld1, ld2) = (
-                &hcur[1..n + 1],
-                &cur[0].l[o..o + n],
-                &cur[1].l[o..o + n],
-                &cur[2].l[o..o + n],
-            );
-            if let Some(sum) = store.as_mut() {
-                let out = &mut sum[blk];
-                for i in 0..n {
-                    out[i] = (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
-                }
+            let [c0, c1, c2] = &mut cur;
+            let sl = (x + 1) * s..(x + 2) * s;
+            let out = [
+                open_window(&mut hcur.l[s..2 * s], &mut hcur.win[1], lo, n),
+                open_window(&mut c0.l[sl.clone()], &mut c0.win[x + 1], lo, n),
+                open_window(&mut c1.l[sl.clone()], &mut c1.win[x + 1], lo, n),
+                open_window(&mut c2.l[sl], &mut c2.win[x + 1], lo, n),
+            ];
+            let mn = if let Some(sum) = store.as_mut() {
+                step4::<false>(cost, prev_s, prev_min, p1, p2, out, &mut sum[blk], &[])
             } else if let (Some(other), Some(row)) = (other, row_out.as_mut()) {
-                let prev_sum = &other[blk];
                 let total = &mut total[..n];
-                for i in 0..n {
-                    total[i] = prev_sum[i] + (lh[i] + lv[i] + ld1[i] + ld2[i]) as u16;
-                }
+                let mn = step4::<true>(cost, prev_s, prev_min, p1, p2, out, total, &other[blk]);
                 wta_pixel(ctx, total, x, y, &mut rkey, row);
+                mn
+            } else {
+                unreachable!("a sweep either stores or finishes")
+            };
+            let mh = mn[0];
+            for k in 0..3 {
+                cur[k].min[x + 1] = mn[k + 1];
             }
             std::mem::swap(&mut hprev, &mut hcur);
             hmin = mh;
@@ -777,10 +998,12 @@ fn finish_right(rkey: &[u32], right: &mut [u16]) {
     }
 }
 
-/// Winner-take-all at left pixel `x` from its aggregated costs `total` (module docs), and
-/// the right view's candidates `(S, d)` for pixels `x_r = x − d`, as keys `(S << 16) | d`
-/// in `rkey[w − 1 − x_r]` (the smaller key wins: lowest cost, then lowest disparity,
-/// whatever the visiting order; reversed so that the `d` loop runs forwards and vectorises).
+/// Winner-take-all at left pixel `x` from its aggregated costs `total` over its window
+/// (module docs), and the right view's candidates `(S, d)` for pixels `x_r = x − d`, as
+/// keys `(S << 16) | d` in `rkey[w − 1 − x_r]` (the smaller key wins: lowest cost, then
+/// lowest disparity, whatever the visiting order; reversed so that the `d` loop runs
+/// forwards and vectorises). A minimum on an edge of a window that does not reach the end
+/// of the range may lie outside it: no estimate (ambiguous).
 #[inline(always)]
 fn wta_pixel(
     ctx: &Ctx<'_>,
@@ -790,19 +1013,26 @@ fn wta_pixel(
     rkey: &mut [u32],
     row: &mut RawRow<'_>,
 ) {
-    let m = ctx.layout.lim[y].min(x + 1);
+    let lo = usize::from(ctx.layout.lo[y * ctx.w + x]);
+    let top = ctx.layout.lim[y].min(x + 1); // disparities below it have a right pixel
+    let m = top.saturating_sub(lo).min(total.len());
+    if m == 0 {
+        row.status[x] = PixelStatus::Ambiguous;
+        return;
+    }
     let sp = &total[..m];
-    let base = ctx.w - 1 - x;
+    let base = ctx.w - 1 - x + lo;
+    let lo32 = lo as u32;
     let mut key = u32::MAX;
     for ((rk, &v), &d) in rkey[base..base + m].iter_mut().zip(sp).zip(&ctx.iota[..m]) {
-        let k = (u32::from(v) << 16) | d;
+        let k = (u32::from(v) << 16) | (d + lo32);
         key = key.min(k);
         *rk = (*rk).min(k);
     }
-    let (best, bd) = ((key >> 16) as u16, (key & 0xFFFF) as usize);
-    let lo = sp[..bd.saturating_sub(1)].iter().copied().min();
-    let hi = sp.get(bd + 2..).and_then(|t| t.iter().copied().min());
-    let second = match (lo, hi) {
+    let (best, bd) = ((key >> 16) as u16, (key & 0xFFFF) as usize - lo);
+    let lo_s = sp[..bd.saturating_sub(1)].iter().copied().min();
+    let hi_s = sp.get(bd + 2..).and_then(|t| t.iter().copied().min());
+    let second = match (lo_s, hi_s) {
         (Some(a), Some(b)) => a.min(b),
         (Some(a), None) | (None, Some(a)) => a,
         (None, None) => u16::MAX,
@@ -812,7 +1042,10 @@ fn wta_pixel(
     } else {
         f32::from(second - best.min(second)) / f32::from(second)
     };
-    if second != u16::MAX && f32::from(best) > (1.0 - ctx.opts.uniqueness) * f32::from(second) {
+    let on_cut_edge = (bd == 0 && lo > 0) || (bd + 1 == m && lo + m < top);
+    if on_cut_edge
+        || second != u16::MAX && f32::from(best) > (1.0 - ctx.opts.uniqueness) * f32::from(second)
+    {
         row.status[x] = PixelStatus::Ambiguous;
         return;
     }
@@ -832,7 +1065,7 @@ fn wta_pixel(
         let nb = if bd == 0 { sp[1] } else { sp[bd - 1] };
         curv = 2.0 * (f32::from(nb) - f32::from(best));
     }
-    row.disp[x] = bd as f32 + off;
+    row.disp[x] = (lo + bd) as f32 + off;
     row.sigma[x] = (ctx.opts.sigma_scale / curv.max(1e-3))
         .sqrt()
         .max(ctx.opts.sigma_min);
@@ -910,6 +1143,7 @@ fn post_process(
         confidence: img(conf),
         status: Image::from_vec(wu, hu, status).expect("size checked"),
         searched_fraction,
+        timing: SgmTiming::default(),
     }
 }
 

@@ -183,20 +183,28 @@ pub fn run(args: &BenchStereoArgs) -> Result<ExitCode> {
         times.insert(name.clone(), Value::Object(t));
         let (w, h) = left.size();
         let mdps = |s: f64| w as f64 * h as f64 * ndisp as f64 / s / 1e6;
+        let st = map1.timing; // the last 1-thread run's stages
         if args.json {
             outln!(
                 "{}",
                 json!({"pair": name, "width": w, "height": h, "ndisp": ndisp, "t1_s": t1,
                        "t2_s": t2, "cpu1_s": cpu1, "mdisp_per_cpu_s": cpu1.map(mdps),
-                       "density": map1.density()})
+                       "density": map1.density(), "searched_fraction": map1.searched_fraction,
+                       "stages_1t_s": {"coarse": st.coarse_s, "census": st.census_s,
+                                       "aggregation": st.aggregation_s, "post": st.post_s}})
             );
         } else {
             outln!(
-                "{name:<18} {w}x{h} ndisp {ndisp:>3}: t1 {:>7.1} ms  t2 {:>7.1} ms  cpu1 {} ms  density {:.1} %",
+                "{name:<18} {w}x{h} ndisp {ndisp:>3}: t1 {:>7.1} ms  t2 {:>7.1} ms  cpu1 {} ms  density {:.1} %  searched {:.0} %  1T stages coarse/census/aggregation/post {:.1}/{:.1}/{:.1}/{:.1} ms",
                 1e3 * t1,
                 1e3 * t2,
                 cpu1.map_or("-".into(), |c| format!("{:.1}", 1e3 * c)),
-                100.0 * map1.density()
+                100.0 * map1.density(),
+                100.0 * map1.searched_fraction,
+                1e3 * st.coarse_s,
+                1e3 * st.census_s,
+                1e3 * st.aggregation_s,
+                1e3 * st.post_s,
             );
         }
     }

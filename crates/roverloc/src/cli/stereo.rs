@@ -61,6 +61,10 @@ pub struct SgmArgs {
     /// around it (faster where the depth varies with the row, as on terrain).
     #[arg(long)]
     pub coarse_row_limits: bool,
+    /// Search each pixel only in a window of disparities around what a half-resolution
+    /// pass finds near it (tSGM; faster where the range is large).
+    #[arg(long)]
+    pub coarse_windows: bool,
 }
 
 impl SgmArgs {
@@ -77,6 +81,7 @@ impl SgmArgs {
             median: !self.no_median,
             fill_holes: !self.no_fill,
             coarse_row_limits: self.coarse_row_limits,
+            coarse_windows: self.coarse_windows,
             ..SgmOptions::default()
         }
     }
