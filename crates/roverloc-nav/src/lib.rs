@@ -9,6 +9,7 @@
 //! | [`terrain`] | station DEM (+σ) and orthoimage: rectification, SGM, points with covariance, gridding; errors per range band | seed 002 (dense matching → forward intersection → DEM/DOM) |
 //! | [`pipeline`] | one station end to end (tie points → adjustment → station points) with warnings, evaluation against truth; a traverse's legs with the telemetry check and correlated chaining | — |
 //! | [`station_products`] | the persisted form of a processed station (bit-exact serde round trip) for resumable runs | — |
+//! | [`laser`] | 2D laser odometry on CARMEN logs: scan-to-map matching on a multi-resolution occupancy grid, EKF with wheel odometry, the Kümmerle 2009 relation metric | seed 004, Kohlbrecher 2011 |
 //! | [`trajectory_io`] | KITTI / TUM trajectory files (read, write), EuRoC ASL ground truth (read), errors with file and line | KITTI devkit, Sturm et al. 2012, evo `file_interface` |
 //! | [`trajectory_eval`] | ATE (SE(3)/Sim(3) Umeyama), RPE at path deltas, KITTI drift (100…800 m and a short 10…50 m variant), start–end distance; equal to evo | evo, KITTI devkit, Umeyama 1991 |
 //!
@@ -58,6 +59,7 @@ pub mod station_products;
 pub mod station_ties;
 pub mod terrain;
 pub mod trajectory_eval;
+pub mod laser;
 pub mod trajectory_io;
 pub mod vo;
 

@@ -52,6 +52,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 ///   roverloc terrain sim-data/stations/000 --out terrain-000 --json  # station DEM/DOM
 ///   roverloc predict --dem dem.tif --from 0.5,-1.2,30 --out sites/ --json
 ///   roverloc eval --gt KITTI_00_gt.txt --est KITTI_00_ORB.txt   # ATE, RPE, KITTI drift (= evo)
+///   roverloc laser intel.clf.xz --out intel.txt --json   # 2D laser odometry on a CARMEN log
 #[derive(Parser, Debug)]
 #[command(name = "roverloc", version, about, long_about = None, verbatim_doc_comment)]
 struct Cli {
@@ -84,6 +85,8 @@ enum Command {
     Stereo(cli::stereo::StereoArgs),
     /// Frame-to-frame stereo visual odometry on an image sequence → KITTI/TUM trajectory.
     Vo(cli::vo::VoArgs),
+    /// 2D laser odometry on a CARMEN log (scan-to-map matching + odometry EKF) → `timestamp x y theta` per scan.
+    Laser(cli::laser::LaserArgs),
     /// Bundle adjustment of a BAL problem file (plain or .bz2); writes the refined BAL file.
     Ba(cli::ba::BaArgs),
     /// Rover attitude on a DEM (--query) or the ranked sleep-site search (--from).
@@ -147,6 +150,7 @@ fn main() -> ExitCode {
         Command::Ba(args) => cli::ba::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
         Command::Vo(args) => cli::vo::run(args),
+        Command::Laser(args) => cli::laser::run(args),
         Command::Bench(BenchCommand::Stereo(args)) => cli::bench_stereo::run(args),
         Command::Adjust(args) => cli::adjust::run(args),
         Command::Localize(args) => cli::localize::run(args),

@@ -15,6 +15,7 @@ pub mod camera;
 pub mod demo;
 pub mod eval;
 pub mod features;
+pub mod laser;
 pub mod localize;
 pub mod matching;
 pub mod mission;

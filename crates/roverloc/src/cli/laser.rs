@@ -1,0 +1,246 @@
+//! `roverloc laser LOG.clf[.xz] --out TRAJ.txt`: 2D laser odometry by scan-to-map matching
+//! on a multi-resolution occupancy grid, fused with the log's wheel odometry in an EKF
+//! ([`roverloc_nav::laser`]); writes `timestamp x y theta` per scan (the format of
+//! `../shared/bench/laser/README.md`), the finest map as a PNG, and with `--relations` the
+//! Kümmerle et al. 2009 relation error (the same numbers as `metric.py`).
+//!
+//! ```text
+//! roverloc laser ../shared/data/laser/intel.clf.xz --out intel.txt --json
+//! roverloc laser ../shared/data/laser/mit-csail.clf.xz --out csail.txt --no-odometry \
+//!     --relations ../shared/data/laser/mit-csail.relations
+//! python ../shared/bench/laser/metric.py intel.txt ../shared/data/laser/intel.relations
+//! ```
+//!
+//! Timing: the CPU time of the per-scan loop on this thread (`/proc/thread-self/schedstat`;
+//! wall time where that is unavailable), parsing and decompression excluded, as in
+//! `run_peers.py`; real-time factor = log duration / that time.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use roverloc_image::GrayU8;
+use roverloc_image::io::write_png_u8;
+use roverloc_nav::laser::carmen::{CarmenLog, read_carmen};
+use roverloc_nav::laser::relation_metric::{RelationError, evaluate, read_relations};
+use roverloc_nav::laser::scan_to_map::{LaserOdometry, LaserOdometryOptions, OdometryStats};
+use roverloc_nav::laser::Pose2;
+use serde_json::json;
+
+use super::output::write_atomic;
+
+/// Arguments of `roverloc laser`.
+#[derive(Args, Debug)]
+pub struct LaserArgs {
+    /// CARMEN log (.clf, or .clf.xz).
+    log: PathBuf,
+    /// Output trajectory: `timestamp x y theta` per scan.
+    #[arg(long)]
+    out: PathBuf,
+    /// Map PNG (finest level; white free, black occupied, grey unknown). Default: OUT with
+    /// the extension `.map.png`.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Ignore the wheel odometry (no prior, no EKF): scan matching alone.
+    #[arg(long)]
+    no_odometry: bool,
+    /// Score against a Kümmerle `.relations` file (nearest stamp within 1e-4 s).
+    #[arg(long)]
+    relations: Option<PathBuf>,
+    /// Cell size of the finest map level, m.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().grid.resolution)]
+    resolution: f64,
+    /// Map levels (each halves the resolution).
+    #[arg(long, default_value_t = LaserOdometryOptions::default().grid.levels)]
+    levels: usize,
+    /// Integrate a scan into the map after this translation, m.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().map_update_distance)]
+    map_update_distance: f64,
+    /// Integrate a scan into the map after this rotation, rad.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().map_update_angle)]
+    map_update_angle: f64,
+    /// Ranges at or beyond are no-returns, m.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().max_range)]
+    max_range: f64,
+    /// Only the first N scans (0: all).
+    #[arg(long, default_value_t = 0)]
+    max_scans: usize,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What one run produced.
+pub struct LaserRun {
+    /// `(timestamp, T_map_robot)` per scan, file order.
+    pub trajectory: Vec<(f64, Pose2)>,
+    /// Counters.
+    pub stats: OdometryStats,
+    /// CPU seconds of the per-scan loop (wall seconds when CPU time is unavailable).
+    pub cpu_s: f64,
+    /// Whether `cpu_s` is CPU time.
+    pub cpu_time: bool,
+    /// Wall seconds of the loop.
+    pub wall_s: f64,
+    /// The odometry (its map).
+    pub odometry: LaserOdometry,
+}
+
+/// CPU time of this thread, s (Linux `/proc/thread-self/schedstat`, ns resolution).
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// Runs the odometry over the scans of `log` in file order.
+pub fn run_odometry(log: &CarmenLog, options: LaserOdometryOptions, max_scans: usize) -> LaserRun {
+    let n = if max_scans > 0 { max_scans.min(log.scans.len()) } else { log.scans.len() };
+    let mut odometry = LaserOdometry::new(options);
+    let mut trajectory = Vec::with_capacity(n);
+    let cpu0 = thread_cpu_seconds();
+    let t0 = Instant::now();
+    for scan in &log.scans[..n] {
+        let e = odometry.process(scan);
+        trajectory.push((scan.timestamp, e.T_map_robot));
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let cpu = cpu0.and_then(|a| thread_cpu_seconds().map(|b| b - a));
+    LaserRun {
+        trajectory,
+        stats: odometry.stats.clone(),
+        cpu_s: cpu.unwrap_or(wall_s),
+        cpu_time: cpu.is_some(),
+        wall_s,
+        odometry,
+    }
+}
+
+/// The trajectory text: a header, then `timestamp x y theta` (6 and 6 decimals).
+pub fn trajectory_text(trajectory: &[(f64, Pose2)], source: &Path) -> String {
+    let mut s = format!(
+        "# roverloc laser {}: timestamp x y theta (ipc_timestamp, m, m, rad; one line per scan, file order)\n",
+        source.display()
+    );
+    for (t, p) in trajectory {
+        let _ = writeln!(s, "{t:.6} {:.6} {:.6} {:.6}", p.x, p.y, p.theta);
+    }
+    s
+}
+
+/// Writes the finest map level as an 8-bit PNG (north = +y up).
+pub fn write_map_png(odometry: &LaserOdometry, path: &Path) -> Result<()> {
+    let Some(map) = odometry.map() else {
+        return Ok(());
+    };
+    let g = &map.levels[0];
+    let (w, h) = g.size();
+    let img = GrayU8::from_fn(w as u32, h as u32, |x, y| {
+        let p = g.probability(x as i64, (h - 1 - y as usize) as i64);
+        (255.0 * (1.0 - p)).round().clamp(0.0, 255.0) as u8
+    })?;
+    write_png_u8(path, &img).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Relation error summary as JSON.
+pub fn metric_json(e: &RelationError) -> serde_json::Value {
+    serde_json::to_value(e).unwrap_or(serde_json::Value::Null)
+}
+
+/// Runs `roverloc laser`.
+///
+/// # Errors
+/// An unreadable or malformed log (file and line named), an unwritable output.
+pub fn run(args: &LaserArgs) -> Result<ExitCode> {
+    let t_read = Instant::now();
+    let log = read_carmen(&args.log)?;
+    let read_s = t_read.elapsed().as_secs_f64();
+    anyhow::ensure!(!log.scans.is_empty(), "{}: no laser scans (FLASER/ROBOTLASER1)", args.log.display());
+    let relations = args
+        .relations
+        .as_ref()
+        .map(|p| read_relations(p))
+        .transpose()?;
+    let mut options = LaserOdometryOptions {
+        use_odometry: !args.no_odometry,
+        map_update_distance: args.map_update_distance,
+        map_update_angle: args.map_update_angle,
+        max_range: args.max_range,
+        ..LaserOdometryOptions::default()
+    };
+    options.grid.resolution = args.resolution;
+    options.grid.levels = args.levels;
+    anyhow::ensure!(
+        args.resolution > 0.0 && args.resolution.is_finite() && (1..=8).contains(&args.levels),
+        "--resolution must be > 0 and --levels in 1..=8"
+    );
+    if options.use_odometry && !log.has_odometry() {
+        tracing::warn!("{}: no odometry in the log; running without", args.log.display());
+        options.use_odometry = false;
+    }
+    let run = run_odometry(&log, options.clone(), args.max_scans);
+    write_atomic(&args.out, trajectory_text(&run.trajectory, &args.log).as_bytes())?;
+    let map_path = args.map.clone().unwrap_or_else(|| args.out.with_extension("map.png"));
+    write_map_png(&run.odometry, &map_path)?;
+    let scans = run.trajectory.len();
+    let duration = {
+        let (lo, hi) = run
+            .trajectory
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (t, _)| (lo.min(*t), hi.max(*t)));
+        if scans > 1 { hi - lo } else { 0.0 }
+    };
+    let rtf = duration / run.cpu_s.max(1e-9);
+    let metric = relations
+        .as_ref()
+        .map(|r| evaluate(&run.trajectory, r, 1e-4))
+        .transpose()?;
+    if args.json {
+        let summary = json!({
+            "log": args.log.display().to_string(),
+            "out": args.out.display().to_string(),
+            "map": map_path.display().to_string(),
+            "scans": scans,
+            "odometry_messages": log.odometry.len(),
+            "use_odometry": options.use_odometry,
+            "duration_s": duration,
+            "read_s": read_s,
+            "cpu_s": run.cpu_s,
+            "cpu_time_measured": run.cpu_time,
+            "wall_s": run.wall_s,
+            "real_time_factor": rtf,
+            "stats": run.stats,
+            "resolution": options.grid.resolution,
+            "levels": options.grid.levels,
+            "metric": metric.as_ref().map(metric_json),
+        });
+        outln!("{summary}");
+    } else {
+        outln!(
+            "{scans} scans ({} matched, {} gated out) → {}; map {}; {:.2} s CPU, real-time factor {:.0}",
+            run.stats.matched,
+            run.stats.rejected,
+            args.out.display(),
+            map_path.display(),
+            run.cpu_s,
+            rtf
+        );
+        if let Some(m) = &metric {
+            outln!(
+                "relations {} matched {} ({:.2} %): trans {:.4} ± {:.4} m (max {:.3}), rot {:.3} ± {:.3}°",
+                m.relations,
+                m.matched,
+                100.0 * m.coverage,
+                m.trans_abs_mean,
+                m.trans_abs_std,
+                m.trans_max,
+                m.rot_abs_mean_deg,
+                m.rot_abs_std_deg
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
