@@ -52,8 +52,8 @@ pub struct MatcherOptions {
 impl Default for MatcherOptions {
     fn default() -> Self {
         Self {
-            coarse_iterations: 4,
-            fine_iterations: 6,
+            coarse_iterations: 8,
+            fine_iterations: 12,
             max_angle_step: 0.2,
             damping: 1e-6,
             min_points: 10,

@@ -51,6 +51,9 @@ pub struct LaserOdometryOptions {
     pub constant_velocity: bool,
     /// Scale on the matcher's covariance before the EKF update.
     pub match_covariance_scale: f64,
+    /// Also match from the last pose (and, with odometry, from the constant-velocity guess)
+    /// and keep the match with the lowest mean residual.
+    pub multiple_starts: bool,
 }
 
 impl Default for LaserOdometryOptions {
@@ -66,6 +69,7 @@ impl Default for LaserOdometryOptions {
             use_odometry: true,
             constant_velocity: true,
             match_covariance_scale: 1.0,
+            multiple_starts: false,
         }
     }
 }
@@ -162,6 +166,9 @@ impl LaserOdometry {
             return self.estimate(false, None, true);
         }
         let previous = self.ekf.state;
+        // Candidate starts: the prediction (odometry or constant velocity) and the last pose;
+        // the match with the lowest mean residual wins.
+        let mut starts = Vec::with_capacity(3);
         if o.use_odometry {
             let u_robot = self.last_odom.between(&odom);
             let u = self
@@ -170,12 +177,25 @@ impl LaserOdometry {
                 .compose(&u_robot)
                 .compose(&self.T_robot_laser);
             self.ekf.predict(&u);
+            starts.push(self.ekf.state);
+            if o.constant_velocity {
+                starts.push(previous.compose(&self.last_increment));
+            }
         } else if o.constant_velocity {
             self.ekf.state = self.ekf.state.compose(&self.last_increment);
+            starts.push(self.ekf.state);
+        }
+        if o.multiple_starts || starts.is_empty() {
+            starts.push(previous);
+        } else {
+            starts.truncate(1);
         }
         self.last_odom = odom;
         let map = self.map.as_ref().expect("map exists");
-        let result = match_scan(map, &points, self.ekf.state, &o.matcher);
+        let result = starts
+            .iter()
+            .filter_map(|s| match_scan(map, &points, *s, &o.matcher))
+            .min_by(|a, b| a.mean_residual.total_cmp(&b.mean_residual));
         let (matched, outcome) = match &result {
             None => {
                 self.stats.unmatched += 1;

@@ -36,7 +36,8 @@ use super::output::write_atomic;
 #[derive(Args, Debug)]
 pub struct LaserArgs {
     /// CARMEN log (.clf, or .clf.xz).
-    log: PathBuf,
+    #[arg(value_name = "LOG")]
+    carmen_log: PathBuf,
     /// Output trajectory: `timestamp x y theta` per scan.
     #[arg(long)]
     out: PathBuf,
@@ -65,6 +66,24 @@ pub struct LaserArgs {
     /// Ranges at or beyond are no-returns, m.
     #[arg(long, default_value_t = LaserOdometryOptions::default().max_range)]
     max_range: f64,
+    /// Without odometry: predict by the last pose instead of the last increment.
+    #[arg(long)]
+    no_constant_velocity: bool,
+    /// Scale on the matcher's covariance before the EKF update.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().match_covariance_scale)]
+    match_covariance_scale: f64,
+    /// EKF gate on the innovation's Mahalanobis distance² (χ²₃).
+    #[arg(long, default_value_t = LaserOdometryOptions::default().ekf.gate)]
+    gate: f64,
+    /// Also match from the last pose (and the constant-velocity guess) and keep the best.
+    #[arg(long)]
+    multiple_starts: bool,
+    /// Gauss–Newton steps per coarse level.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.coarse_iterations)]
+    coarse_iterations: usize,
+    /// Gauss–Newton steps on the finest level.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.fine_iterations)]
+    fine_iterations: usize,
     /// Only the first N scans (0: all).
     #[arg(long, default_value_t = 0)]
     max_scans: usize,
@@ -156,9 +175,9 @@ pub fn metric_json(e: &RelationError) -> serde_json::Value {
 /// An unreadable or malformed log (file and line named), an unwritable output.
 pub fn run(args: &LaserArgs) -> Result<ExitCode> {
     let t_read = Instant::now();
-    let log = read_carmen(&args.log)?;
+    let log = read_carmen(&args.carmen_log)?;
     let read_s = t_read.elapsed().as_secs_f64();
-    anyhow::ensure!(!log.scans.is_empty(), "{}: no laser scans (FLASER/ROBOTLASER1)", args.log.display());
+    anyhow::ensure!(!log.scans.is_empty(), "{}: no laser scans (FLASER/ROBOTLASER1)", args.carmen_log.display());
     let relations = args
         .relations
         .as_ref()
@@ -169,8 +188,14 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         map_update_distance: args.map_update_distance,
         map_update_angle: args.map_update_angle,
         max_range: args.max_range,
+        constant_velocity: !args.no_constant_velocity,
+        multiple_starts: args.multiple_starts,
+        match_covariance_scale: args.match_covariance_scale,
         ..LaserOdometryOptions::default()
     };
+    options.ekf.gate = args.gate;
+    options.matcher.coarse_iterations = args.coarse_iterations;
+    options.matcher.fine_iterations = args.fine_iterations;
     options.grid.resolution = args.resolution;
     options.grid.levels = args.levels;
     anyhow::ensure!(
@@ -178,11 +203,11 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         "--resolution must be > 0 and --levels in 1..=8"
     );
     if options.use_odometry && !log.has_odometry() {
-        tracing::warn!("{}: no odometry in the log; running without", args.log.display());
+        tracing::warn!("{}: no odometry in the log; running without", args.carmen_log.display());
         options.use_odometry = false;
     }
     let run = run_odometry(&log, options.clone(), args.max_scans);
-    write_atomic(&args.out, trajectory_text(&run.trajectory, &args.log).as_bytes())?;
+    write_atomic(&args.out, trajectory_text(&run.trajectory, &args.carmen_log).as_bytes())?;
     let map_path = args.map.clone().unwrap_or_else(|| args.out.with_extension("map.png"));
     write_map_png(&run.odometry, &map_path)?;
     let scans = run.trajectory.len();
@@ -200,7 +225,7 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         .transpose()?;
     if args.json {
         let summary = json!({
-            "log": args.log.display().to_string(),
+            "log": args.carmen_log.display().to_string(),
             "out": args.out.display().to_string(),
             "map": map_path.display().to_string(),
             "scans": scans,
