@@ -11,6 +11,8 @@
 //! | [`station_products`] | the persisted form of a processed station (bit-exact serde round trip) for resumable runs | — |
 //! | [`laser`] | 2D laser odometry on CARMEN logs: scan-to-map matching on a multi-resolution occupancy grid, EKF with wheel odometry, the Kümmerle 2009 relation metric | seed 004, Kohlbrecher 2011 |
 //! | [`trajectory_io`] | KITTI / TUM trajectory files (read, write), EuRoC ASL ground truth (read), errors with file and line | KITTI devkit, Sturm et al. 2012, evo `file_interface` |
+//! | [`vo`] | frame-to-frame stereo VO (KLT stereo and tracking, PnP) | seeds 003/004, Geiger 2011 |
+//! | [`vo_local_ba`] | keyframe stereo VO with persistent landmarks and a sliding-window local BA | seed 004, ORB-SLAM2 |
 //! | [`trajectory_eval`] | ATE (SE(3)/Sim(3) Umeyama), RPE at path deltas, KITTI drift (100…800 m and a short 10…50 m variant), start–end distance; equal to evo | evo, KITTI devkit, Umeyama 1991 |
 //!
 //! The pipelines read data sets through `roverloc-data` only (never the simulator), so they
@@ -53,15 +55,16 @@
 
 pub mod block_adjustment;
 pub mod camera_model;
+pub mod laser;
 pub mod pipeline;
 pub mod station_localization;
 pub mod station_products;
 pub mod station_ties;
 pub mod terrain;
 pub mod trajectory_eval;
-pub mod laser;
 pub mod trajectory_io;
 pub mod vo;
+pub mod vo_local_ba;
 
 use std::path::PathBuf;
 

@@ -1,15 +1,19 @@
-//! `roverloc vo SEQUENCE_DIR --format kitti --out TRAJ.txt`: frame-to-frame stereo visual
-//! odometry ([`roverloc_nav::vo`]) over an image sequence, written as a KITTI (3 × 4
-//! `T_world_cam0` rows, one per frame) or TUM (`t x y z qx qy qz qw`) trajectory.
+//! `roverloc vo SEQUENCE_DIR --format kitti --out TRAJ.txt`: stereo visual odometry over an
+//! image sequence — keyframes with a sliding-window local BA ([`roverloc_nav::vo_local_ba`],
+//! `--mode local-ba`, the default) or frame to frame ([`roverloc_nav::vo`], `--mode f2f`) —
+//! written as a KITTI (3 × 4 `T_world_cam0` rows, one per frame) or TUM (`t x y z qx qy qz
+//! qw`) trajectory.
 //!
 //! ```text
 //! roverloc vo ../shared/data/vo/kitti_06_f000-050 --out traj.txt --json
-//! ../shared/bench/vo/score.sh ../shared/data/vo/kitti_06_f000-050/poses.txt traj.txt --fmt kitti
+//! roverloc eval --gt ../shared/data/vo/kitti_06_f000-050/poses.txt --est traj.txt
 //! ```
 //!
 //! A frame whose images cannot be read stops the run with the file named; a frame whose
 //! motion cannot be estimated is kept (motion taken as zero), warned about and counted in
-//! the summary. The trajectory is written atomically when the run completes.
+//! the summary. The trajectory is written atomically when the run completes; with the local
+//! BA it holds the keyframes at their final BA estimate and every other frame relative to
+//! its keyframe.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,7 +24,8 @@ use clap::{Args, ValueEnum};
 use roverloc_data::KittiSequence;
 use roverloc_image::io::read_gray;
 use roverloc_nav::trajectory_io::{kitti_text, tum_text};
-use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions};
+use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
+use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -50,6 +55,15 @@ pub enum PnpArg {
     Pld,
 }
 
+/// The VO method.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModeArg {
+    /// Keyframes, persistent landmarks and a sliding-window local bundle adjustment.
+    LocalBa,
+    /// Frame-to-frame PnP chaining.
+    F2f,
+}
+
 /// Arguments of `roverloc vo`.
 #[derive(Args, Debug)]
 pub struct VoArgs {
@@ -64,9 +78,15 @@ pub struct VoArgs {
     /// Trajectory format.
     #[arg(long, value_enum, default_value_t = TrajFormat::Kitti)]
     traj_format: TrajFormat,
-    /// PnP solver.
+    /// VO method.
+    #[arg(long, value_enum, default_value_t = ModeArg::LocalBa)]
+    mode: ModeArg,
+    /// PnP solver (`--mode f2f`; the local BA always runs the default estimator).
     #[arg(long, value_enum, default_value_t = PnpArg::Default)]
     pnp: PnpArg,
+    /// Keyframes in the local BA window (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().window)]
+    window: usize,
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
@@ -92,26 +112,36 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
     if args.max_frames > 0 {
         seq.frames.truncate(args.max_frames);
     }
-    let mut vo = StereoVo::new(
-        StereoRig {
-            K: seq.K,
-            baseline_m: seq.baseline_m,
+    let rig = StereoRig {
+        K: seq.K,
+        baseline_m: seq.baseline_m,
+    };
+    let vo_opts = VoOptions {
+        corners: args.corners,
+        min_disparity_px: args.min_disparity,
+        pnp: match args.pnp {
+            PnpArg::Default => PnpChoice::Default,
+            PnpArg::Pld => PnpChoice::Pld,
         },
-        VoOptions {
-            corners: args.corners,
-            min_disparity_px: args.min_disparity,
-            pnp: match args.pnp {
-                PnpArg::Default => PnpChoice::Default,
-                PnpArg::Pld => PnpChoice::Pld,
+        ..VoOptions::default()
+    };
+    let mut vo = match args.mode {
+        ModeArg::F2f => Method::F2f(StereoVo::new(rig, vo_opts)?),
+        ModeArg::LocalBa => Method::LocalBa(Box::new(LocalBaVo::new(
+            rig,
+            LocalBaOptions {
+                vo: vo_opts,
+                window: args.window,
+                ..LocalBaOptions::default()
             },
-            ..VoOptions::default()
-        },
-    )?;
+        )?)),
+    };
     let bar = indicatif::ProgressBar::new(seq.frames.len() as u64);
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let (mut poses, mut times, mut frames, mut lost) = (Vec::new(), Vec::new(), Vec::new(), 0usize);
+    let (mut keyframes, mut ba_s) = (0usize, 0.0);
     let t0 = Instant::now();
     let mut compute_s = 0.0;
     for &k in &seq.frames {
@@ -119,7 +149,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         let (left, _) = read_gray(&l)?;
         let (right, _) = read_gray(&r)?;
         let tc = Instant::now();
-        let step = vo
+        let (step, extra) = vo
             .step(&left, &right)
             .with_context(|| format!("frame {k}"))?;
         let dt = tc.elapsed().as_secs_f64();
@@ -130,13 +160,25 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         }
         poses.push(step.T_world_cam);
         times.push(seq.time(k));
-        frames.push(json!({
+        let mut row = json!({
             "frame": k, "with_depth": step.with_depth, "tracked": step.tracked,
             "inliers": step.inliers, "lost": step.lost, "seconds": dt,
-        }));
+        });
+        if let Some(x) = extra {
+            keyframes += usize::from(x.keyframe);
+            ba_s += x.ba_seconds.unwrap_or(0.0);
+            row["keyframe"] = json!(x.keyframe);
+            row["landmarks"] = json!(x.landmarks);
+            row["ba"] = x.ba;
+        }
+        frames.push(row);
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if let Method::LocalBa(v) = &vo {
+        // The keyframes at their final BA estimate (module doc).
+        poses = v.trajectory();
+    }
     let text = match args.traj_format {
         TrajFormat::Kitti => kitti_text(&poses),
         TrajFormat::Tum => tum_text(&times, &poses),
@@ -148,7 +190,10 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         "out": args.out.display().to_string(),
         "frames": n,
         "lost": lost,
+        "mode": match args.mode { ModeArg::LocalBa => "local-ba", ModeArg::F2f => "f2f" },
         "pnp": format!("{:?}", args.pnp).to_lowercase(),
+        "keyframes": keyframes,
+        "ba_seconds": ba_s,
         "seconds": t0.elapsed().as_secs_f64(),
         "compute_seconds": compute_s,
         "frames_per_second": n as f64 / compute_s.max(1e-9),
@@ -164,4 +209,48 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The local-BA extras of one frame.
+struct LocalBaExtra {
+    keyframe: bool,
+    landmarks: usize,
+    ba: serde_json::Value,
+    ba_seconds: Option<f64>,
+}
+
+/// The VO running.
+enum Method {
+    F2f(StereoVo),
+    LocalBa(Box<LocalBaVo>),
+}
+
+impl Method {
+    fn step(
+        &mut self,
+        left: &roverloc_image::GrayF32,
+        right: &roverloc_image::GrayF32,
+    ) -> Result<(VoStep, Option<LocalBaExtra>), roverloc_nav::NavError> {
+        match self {
+            Method::F2f(v) => Ok((v.step(left, right)?, None)),
+            Method::LocalBa(v) => {
+                let s = v.step(left, right)?;
+                let ba = s.ba.as_ref().map_or(serde_json::Value::Null, |b| {
+                    json!({
+                        "free_poses": b.free_poses, "points": b.points,
+                        "observations": b.observations, "iterations": b.iterations,
+                        "initial_cost": b.initial_cost, "final_cost": b.final_cost,
+                        "rejected": b.rejected, "seconds": b.seconds,
+                    })
+                });
+                let extra = LocalBaExtra {
+                    keyframe: s.keyframe,
+                    landmarks: s.landmarks,
+                    ba_seconds: s.ba.as_ref().map(|b| b.seconds),
+                    ba,
+                };
+                Ok((s.step, Some(extra)))
+            }
+        }
+    }
 }

@@ -1,0 +1,1159 @@
+//! Keyframe stereo visual odometry with a sliding-window local bundle adjustment.
+//!
+//! # Problem
+//!
+//! The pose `T_world_cam` of the left camera of a rectified stereo pair at every frame of a
+//! sequence, from the images alone (the first frame is the world frame), with less drift than
+//! chaining frame-to-frame motions ([`crate::vo`]): the same scene points are measured in many
+//! frames, and every measurement should count.
+//!
+//! # Method
+//!
+//! Standard keyframe stereo VO (seed 004's PnP variant of stereo VO, with the keyframe map and
+//! the local bundle adjustment of ORB-SLAM2 / Mur-Artal & Tardós 2017 and the sliding windows of
+//! Sibley et al. 2009, "Adaptive relative bundle adjustment"; Geiger et al. 2011 for the KLT
+//! stereo front end):
+//! 1. **Landmarks.** At a keyframe, Shi–Tomasi corners of the left image (away from the points
+//!    already tracked) are tracked into the right image with the pyramidal KLT and a
+//!    forward–backward check; a corner on its row (`|Δy| ≤ max_row_error_px`) with disparity
+//!    `d ≥ min_disparity_px` becomes a landmark `X = (u − c_x) b / d`, `Y = (v − c_y) f_x b /
+//!    (f_y d)`, `Z = f_x b / d` with the first-order covariance of `(u, v, d)` (σ² on `u`, `v`
+//!    and the right `u_r`, so `2σ²` on `d = u − u_r`, which shares σ² with `u`), moved into the world frame with the keyframe's pose.
+//! 2. **Tracking.** Every frame tracks the landmarks of the *last keyframe* from that keyframe's
+//!    left image into its own (KLT, forward–backward), not from the previous frame, so a track
+//!    does not accumulate the KLT's drift between keyframes. The pose `T_cam_world` is the
+//!    default absolute-pose estimator on the landmarks' world positions (LO-RANSAC with P3P
+//!    samples, ML refinement); each pixel's covariance is `σ²` plus, optionally
+//!    ([`LocalBaOptions::point_covariance_in_pnp`]), the landmark's covariance projected at the
+//!    previous pose.
+//! 3. **Keyframe rule.** The frame becomes a keyframe when fewer than
+//!    `kf_min_tracked_fraction` of the keyframe's landmarks are RANSAC inliers, or fewer than
+//!    `kf_min_inliers`, or it moved more than `kf_max_distance_m` or turned more than
+//!    `kf_max_angle_rad` from the keyframe, or `kf_max_frames` frames have passed. The inlier
+//!    landmarks are re-observed there (the tracked left pixel and, by stereo KLT from it, the
+//!    right pixel), and new landmarks fill the image (step 1).
+//! 4. **Local BA.** At every keyframe, a windowed bundle adjustment on the project's engine
+//!    ([`roverloc_ba::solve`]: Levenberg–Marquardt, points eliminated by the Schur
+//!    complement, Huber loss) over the last `window` keyframe poses and every landmark they
+//!    observe that has observations in at least two keyframes and at least one in a free
+//!    keyframe. Each keyframe is a two-camera rig (left pose block, right camera at
+//!    `T_right_left = [I | (−b, 0, 0)]`); every observation contributes its left and, where
+//!    stereo matched, its right pixel (σ = `sigma_px`). The oldest `fixed` window keyframes,
+//!    and any older keyframe that observes a window landmark, are held constant (the gauge).
+//!    Afterwards observations with a left or right error above `outlier_px` are dropped, and
+//!    landmarks no longer observed in the window are forgotten.
+//! 5. **Trajectory.** A keyframe's pose is its latest BA estimate; any other frame keeps its
+//!    pose relative to the keyframe it was tracked from (`T_kf_cam`), so
+//!    [`LocalBaVo::trajectory`] returns `T_world_kf · T_kf_cam` with the refined keyframes (as
+//!    ORB-SLAM2 writes its trajectories); [`LocalBaStep::step`] holds the online estimate.
+//!
+//! # Conventions
+//!
+//! `T_a_b` maps points of frame b into frame a; OpenCV camera frames (x right, y down, z
+//! forward); pixel-centre coordinates; metres. The right camera of the rectified pair has the
+//! left camera's matrix and sits `baseline_m` along the left camera's +x axis.
+//!
+//! # Failure modes
+//!
+//! A frame whose pose cannot be estimated (too few tracked landmarks, RANSAC without a model)
+//! keeps the previous frame's pose (motion taken as zero), is reported in [`VoStep::lost`], and
+//! restarts the map: it becomes a keyframe with fresh landmarks, and the window starts over
+//! from it (held fixed). A textureless frame therefore restarts the map at every frame until
+//! texture returns. A BA that fails (non-finite cost, which the projection's far-pixel guard
+//! prevents) keeps the PnP poses. Without motion no keyframe is added until `kf_max_frames`
+//! frames have passed; the BA is then well posed through the stereo observations. Drift still
+//! grows without bound: there is no loop closure, and scale rests on the calibrated baseline.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use roverloc_ba::problem::Camera as BaCamera;
+use roverloc_ba::{Intrinsics, Loss, Observation, Point, PoseBlock, Problem, SolverOptions};
+use roverloc_geom::lie::Se3;
+use roverloc_geom::pnp::absolute_pose::{
+    AbsolutePoseOptions, Observations, estimate_absolute_pose,
+};
+use roverloc_image::GrayF32;
+use roverloc_image::corners::{CornerOptions, SubPixel, detect_corners};
+use roverloc_image::klt::{KltOptions, track};
+use roverloc_image::pyramid::Pyramid;
+
+use crate::NavError;
+use crate::vo::{StereoRig, VoOptions, VoStep};
+
+/// Pixel returned by [`Pinhole`] for points on or behind the camera's principal plane.
+const FAR_PX: f64 = 1e6;
+
+/// Options of [`LocalBaVo`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalBaOptions {
+    /// The front end (corners, stereo, KLT, PnP), shared with the frame-to-frame VO;
+    /// `pnp` is not used (the default estimator runs).
+    pub vo: VoOptions,
+    /// Coarsest pyramid level of the keyframe-to-frame KLT.
+    pub temporal_levels: usize,
+    /// Keyframes in the BA window.
+    pub window: usize,
+    /// Oldest window keyframes held fixed (≥ 1).
+    pub fixed: usize,
+    /// A new keyframe when fewer than this fraction of the keyframe's landmarks are inliers.
+    pub kf_min_tracked_fraction: f64,
+    /// … or fewer inliers than this.
+    pub kf_min_inliers: usize,
+    /// … or the camera moved more than this from the keyframe (metres).
+    pub kf_max_distance_m: f64,
+    /// … or turned more than this (radians).
+    pub kf_max_angle_rad: f64,
+    /// … or this many frames have passed since it.
+    pub kf_max_frames: usize,
+    /// LM iterations of the local BA.
+    pub ba_iterations: usize,
+    /// Huber threshold of the BA on each pixel residual (σ units).
+    pub huber_sigmas: f64,
+    /// Observations whose left or right error exceeds this after the BA are dropped (pixels).
+    pub outlier_px: f64,
+    /// Add each landmark's projected covariance to its pixel covariance in the PnP.
+    pub point_covariance_in_pnp: bool,
+}
+
+impl Default for LocalBaOptions {
+    fn default() -> Self {
+        Self {
+            vo: VoOptions::default(),
+            temporal_levels: 4,
+            window: 6,
+            fixed: 1,
+            kf_min_tracked_fraction: 0.7,
+            kf_min_inliers: 150,
+            kf_max_distance_m: 2.0,
+            kf_max_angle_rad: 5f64.to_radians(),
+            kf_max_frames: 10,
+            ba_iterations: 10,
+            huber_sigmas: 2.0,
+            outlier_px: 3.0,
+            point_covariance_in_pnp: false,
+        }
+    }
+}
+
+/// What the local BA did at a keyframe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaReport {
+    /// Keyframe poses adjusted.
+    pub free_poses: usize,
+    /// Landmarks adjusted.
+    pub points: usize,
+    /// Pixel observations (left and right counted apart).
+    pub observations: usize,
+    /// LM iterations.
+    pub iterations: usize,
+    /// Cost before and after (½ Σ ρ).
+    pub initial_cost: f64,
+    /// Cost after.
+    pub final_cost: f64,
+    /// Landmark observations dropped as outliers afterwards.
+    pub rejected: usize,
+    /// Wall time of the solve, seconds.
+    pub seconds: f64,
+}
+
+/// What [`LocalBaVo::step`] did for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalBaStep {
+    /// Pose (online estimate, after this frame's BA when it is a keyframe) and tracking
+    /// statistics; `with_depth` counts the reference keyframe's landmarks.
+    pub step: VoStep,
+    /// Whether the frame became a keyframe.
+    pub keyframe: bool,
+    /// Landmarks in the map after the frame.
+    pub landmarks: usize,
+    /// The local BA, at keyframes with at least one free pose.
+    pub ba: Option<BaReport>,
+}
+
+/// One keyframe observation of a landmark.
+#[derive(Debug, Clone, Copy)]
+struct LmObs {
+    kf: usize,
+    left: Vector2<f64>,
+    right: Option<Vector2<f64>>,
+}
+
+#[derive(Debug, Clone)]
+struct Landmark {
+    p_world: Vector3<f64>,
+    cov_world: Matrix3<f64>,
+    obs: Vec<LmObs>,
+}
+
+/// The last keyframe's left pyramid and the landmarks it tracks from.
+struct Reference {
+    kf: usize,
+    /// Frame number of the keyframe.
+    frame: u64,
+    pyramid: Pyramid,
+    ids: Vec<u64>,
+    px: Vec<[f64; 2]>,
+}
+
+/// A frame of the trajectory: its reference keyframe and its pose relative to it.
+#[derive(Debug, Clone, Copy)]
+struct FrameRecord {
+    kf: usize,
+    T_kf_cam: Se3,
+}
+
+/// The rectified pinhole projection of the BA (fixed intrinsics `[f_x, f_y, c_x, c_y]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pinhole {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+impl roverloc_ba::CameraModel for Pinhole {
+    fn num_params(&self) -> usize {
+        0
+    }
+
+    fn project(
+        &self,
+        _params: &[f64],
+        p: &Vector3<f64>,
+        jac: Option<(&mut Matrix2x3<f64>, &mut [f64])>,
+    ) -> Vector2<f64> {
+        if p.z.is_nan() || p.z <= 1e-9 {
+            // Behind the camera: a far pixel with a zero Jacobian (a step there is rejected).
+            if let Some((j, _)) = jac {
+                *j = Matrix2x3::zeros();
+            }
+            return Vector2::new(FAR_PX, FAR_PX);
+        }
+        let iz = 1.0 / p.z;
+        if let Some((j, _)) = jac {
+            *j = Matrix2x3::new(
+                self.fx * iz,
+                0.0,
+                -self.fx * p.x * iz * iz,
+                0.0,
+                self.fy * iz,
+                -self.fy * p.y * iz * iz,
+            );
+        }
+        Vector2::new(self.fx * p.x * iz + self.cx, self.fy * p.y * iz + self.cy)
+    }
+}
+
+/// A stereo point `(u, v, d)` in the left camera with its covariance (module doc, step 1).
+fn stereo_point(
+    rig: &StereoRig,
+    u: f64,
+    v: f64,
+    d: f64,
+    sigma: f64,
+) -> (Vector3<f64>, Matrix3<f64>) {
+    let K = &rig.K;
+    let (fx, fy, b) = (K[(0, 0)], K[(1, 1)], rig.baseline_m);
+    let p = Vector3::new(
+        (u - K[(0, 2)]) * b / d,
+        (v - K[(1, 2)]) * fx * b / (fy * d),
+        fx * b / d,
+    );
+    let J = Matrix3::new(
+        b / d,
+        0.0,
+        -p.x / d,
+        0.0,
+        fx * b / (fy * d),
+        -p.y / d,
+        0.0,
+        0.0,
+        -p.z / d,
+    );
+    // u, v, u_r independent with σ²: d = u − u_r has 2σ² and shares σ² with u.
+    let s2 = sigma * sigma;
+    let cov_uvd = Matrix3::new(s2, 0.0, s2, 0.0, s2, 0.0, s2, 0.0, 2.0 * s2);
+    let cov = J * cov_uvd * J.transpose();
+    (p, cov)
+}
+
+/// Keyframe stereo VO with a sliding-window local BA (module doc). Feed the frames in order
+/// with [`LocalBaVo::step`]; [`LocalBaVo::trajectory`] gives the refined poses.
+pub struct LocalBaVo {
+    rig: StereoRig,
+    K_inv: Matrix3<f64>,
+    cam: Pinhole,
+    opts: LocalBaOptions,
+    /// `T_world_cam` of every keyframe.
+    keyframes: Vec<Se3>,
+    landmarks: BTreeMap<u64, Landmark>,
+    next_id: u64,
+    reference: Option<Reference>,
+    /// The keyframe the map last (re)started from: the window never reaches before it.
+    map_start: usize,
+    frames: Vec<FrameRecord>,
+    /// `T_world_cam` of the last frame (online).
+    T_world_cam: Se3,
+    frame: u64,
+}
+
+impl LocalBaVo {
+    /// A VO for this rig.
+    ///
+    /// # Errors
+    /// [`NavError::Vo`] for a non-positive focal length or baseline, or bad options (field
+    /// named).
+    pub fn new(rig: StereoRig, opts: LocalBaOptions) -> Result<Self, NavError> {
+        let K = &rig.K;
+        let K_inv = K.try_inverse().filter(|_| {
+            K[(0, 0)] > 0.0 && K[(1, 1)] > 0.0 && rig.baseline_m > 0.0 && rig.baseline_m.is_finite()
+        });
+        let Some(K_inv) = K_inv else {
+            return Err(NavError::Vo(
+                "stereo rig: focal lengths and baseline must be positive".into(),
+            ));
+        };
+        let v = &opts.vo;
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        let bad = if !(pos(v.sigma_px) && pos(v.threshold_sigmas) && pos(v.min_disparity_px)) {
+            Some("sigma_px, threshold_sigmas and min_disparity_px must be positive")
+        } else if opts.window < 2 || opts.fixed == 0 || opts.fixed >= opts.window {
+            Some("window must be ≥ 2 and fixed in 1..window")
+        } else if !(0.0..=1.0).contains(&opts.kf_min_tracked_fraction) {
+            Some("kf_min_tracked_fraction must be in [0, 1]")
+        } else if !(pos(opts.kf_max_distance_m)
+            && pos(opts.kf_max_angle_rad)
+            && pos(opts.huber_sigmas)
+            && pos(opts.outlier_px))
+        {
+            Some(
+                "kf_max_distance_m, kf_max_angle_rad, huber_sigmas and outlier_px must be positive",
+            )
+        } else if opts.kf_max_frames == 0 {
+            Some("kf_max_frames must be ≥ 1")
+        } else {
+            None
+        };
+        if let Some(what) = bad {
+            return Err(NavError::Vo(format!("options: {what}")));
+        }
+        let cam = Pinhole {
+            fx: K[(0, 0)],
+            fy: K[(1, 1)],
+            cx: K[(0, 2)],
+            cy: K[(1, 2)],
+        };
+        Ok(Self {
+            rig,
+            K_inv,
+            cam,
+            opts,
+            keyframes: Vec::new(),
+            landmarks: BTreeMap::new(),
+            next_id: 0,
+            reference: None,
+            map_start: 0,
+            frames: Vec::new(),
+            T_world_cam: Se3::identity(),
+            frame: 0,
+        })
+    }
+
+    /// `T_world_cam` of every frame so far, with the keyframes at their latest BA estimate
+    /// (module doc, step 5).
+    pub fn trajectory(&self) -> Vec<Se3> {
+        self.frames
+            .iter()
+            .map(|f| self.keyframes[f.kf] * f.T_kf_cam)
+            .collect()
+    }
+
+    /// Number of keyframes so far.
+    pub fn keyframes(&self) -> usize {
+        self.keyframes.len()
+    }
+
+    fn klt(&self, levels: usize) -> KltOptions {
+        KltOptions {
+            max_level: levels,
+            max_fb_error: Some(self.opts.vo.fb_px),
+            ..KltOptions::default()
+        }
+    }
+
+    /// Right-image pixels of `px` by stereo KLT; `None` where the track is lost, leaves its
+    /// row or has too small a disparity.
+    fn stereo_match(
+        &self,
+        left: &Pyramid,
+        right: &GrayF32,
+        px: &[[f64; 2]],
+    ) -> Result<Vec<Option<Vector2<f64>>>, NavError> {
+        if px.is_empty() {
+            return Ok(Vec::new());
+        }
+        let kopts = self.klt(self.opts.vo.stereo_levels);
+        let rpyr = Pyramid::new(right, kopts.max_level + 1, 8);
+        let tr = track(left, &rpyr, px, &kopts).map_err(|e| NavError::Vo(e.to_string()))?;
+        Ok(px
+            .iter()
+            .zip(&tr)
+            .map(|(u, t)| {
+                let ok = t.is_tracked()
+                    && (t.point[1] - u[1]).abs() <= self.opts.vo.max_row_error_px
+                    && u[0] - t.point[0] >= self.opts.vo.min_disparity_px;
+                ok.then(|| Vector2::new(t.point[0], t.point[1]))
+            })
+            .collect())
+    }
+
+    /// Corners of `img` farther than the corner spacing from every pixel of `taken`, at most
+    /// `max`.
+    fn new_corners(
+        &self,
+        img: &GrayF32,
+        taken: &[[f64; 2]],
+        max: usize,
+    ) -> Result<Vec<[f64; 2]>, NavError> {
+        let copts = CornerOptions {
+            max_corners: self.opts.vo.corners,
+            subpixel: SubPixel::None,
+            ..CornerOptions::default()
+        };
+        let corners = detect_corners(img, &copts).map_err(|e| NavError::Vo(e.to_string()))?;
+        let cell = copts.min_distance.max(1.0);
+        let (w, h) = img.size();
+        let (gw, gh) = (
+            (f64::from(w) / cell) as usize + 1,
+            (f64::from(h) / cell) as usize + 1,
+        );
+        let idx = |p: &[f64; 2]| {
+            (
+                ((p[0].max(0.0) / cell) as usize).min(gw - 1),
+                ((p[1].max(0.0) / cell) as usize).min(gh - 1),
+            )
+        };
+        let mut grid: Vec<Vec<[f64; 2]>> = vec![Vec::new(); gw * gh];
+        for p in taken {
+            let (ix, iy) = idx(p);
+            grid[iy * gw + ix].push(*p);
+        }
+        let d2 = cell * cell;
+        let mut out = Vec::new();
+        for c in &corners {
+            if out.len() >= max {
+                break;
+            }
+            let p = [c.x, c.y];
+            let (ix, iy) = idx(&p);
+            let close = (iy.saturating_sub(1)..=(iy + 1).min(gh - 1)).any(|jy| {
+                (ix.saturating_sub(1)..=(ix + 1).min(gw - 1)).any(|jx| {
+                    grid[jy * gw + jx]
+                        .iter()
+                        .any(|q| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) < d2)
+                })
+            });
+            if !close {
+                out.push(p);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Processes the next frame (rectified left and right images).
+    ///
+    /// # Errors
+    /// [`NavError::Vo`] when the images do not match each other or the previous frame's
+    /// size; a frame whose pose fails is not an error (module doc).
+    pub fn step(&mut self, left: &GrayF32, right: &GrayF32) -> Result<LocalBaStep, NavError> {
+        if left.size() != right.size() {
+            return Err(NavError::Vo(format!(
+                "left image {:?} and right image {:?} differ in size",
+                left.size(),
+                right.size()
+            )));
+        }
+        let levels = self.opts.vo.stereo_levels.max(self.opts.temporal_levels) + 1;
+        let pyr = Pyramid::new(left, levels, 8);
+        let mut out = LocalBaStep {
+            step: VoStep {
+                T_world_cam: self.T_world_cam,
+                with_depth: 0,
+                tracked: 0,
+                inliers: 0,
+                lost: None,
+            },
+            keyframe: false,
+            landmarks: 0,
+            ba: None,
+        };
+        let Some(reference) = self.reference.take() else {
+            // First frame: the world frame's keyframe.
+            self.add_keyframe(self.T_world_cam, pyr, right, &[], &[], &mut out)?;
+            self.frame += 1;
+            return Ok(out);
+        };
+        if reference.pyramid.levels[0].size() != left.size() {
+            let size = reference.pyramid.levels[0].size();
+            self.reference = Some(reference);
+            return Err(NavError::Vo(format!(
+                "frame size {:?} differs from the previous frame's {:?}",
+                left.size(),
+                size
+            )));
+        }
+        out.step.with_depth = reference.ids.len();
+        match self.track_pose(&reference, &pyr) {
+            Ok((T_cam_world, tracked, inl_ids, inl_px)) => {
+                out.step.tracked = tracked;
+                out.step.inliers = inl_ids.len();
+                let T_world_cam = T_cam_world.inverse();
+                let T_kf_cam = self.keyframes[reference.kf].inverse() * T_world_cam;
+                if self.needs_keyframe(&reference, &T_kf_cam, inl_ids.len()) {
+                    self.add_keyframe(T_world_cam, pyr, right, &inl_ids, &inl_px, &mut out)?;
+                } else {
+                    self.T_world_cam = T_world_cam;
+                    self.frames.push(FrameRecord {
+                        kf: reference.kf,
+                        T_kf_cam,
+                    });
+                    self.reference = Some(reference);
+                }
+            }
+            Err(why) => {
+                // Lost: keep the last pose and restart the map from this frame.
+                out.step.lost = Some(why);
+                self.landmarks.clear();
+                self.add_keyframe(self.T_world_cam, pyr, right, &[], &[], &mut out)?;
+            }
+        }
+        out.step.T_world_cam = self.T_world_cam;
+        out.landmarks = self.landmarks.len();
+        self.frame += 1;
+        Ok(out)
+    }
+
+    /// Whether the frame at `T_kf_cam` from the reference keyframe with `inliers` tracked
+    /// landmarks becomes a keyframe (module doc, step 3).
+    fn needs_keyframe(&self, reference: &Reference, T_kf_cam: &Se3, inliers: usize) -> bool {
+        let o = &self.opts;
+        let since = self.frame - reference.frame;
+        (inliers as f64) < o.kf_min_tracked_fraction * reference.ids.len() as f64
+            || inliers < o.kf_min_inliers
+            || T_kf_cam.translation.norm() > o.kf_max_distance_m
+            || T_kf_cam.rotation.log().norm() > o.kf_max_angle_rad
+            || since >= o.kf_max_frames as u64
+    }
+
+    /// Tracks the reference keyframe's landmarks into `pyr` and solves `T_cam_world`: the
+    /// pose, the tracked count, and the inlier landmarks with their pixels.
+    #[allow(clippy::type_complexity)]
+    fn track_pose(
+        &self,
+        reference: &Reference,
+        pyr: &Pyramid,
+    ) -> Result<(Se3, usize, Vec<u64>, Vec<[f64; 2]>), String> {
+        let min = self.opts.vo.min_inliers;
+        if reference.ids.len() < min {
+            return Err(format!("{} landmarks in the keyframe", reference.ids.len()));
+        }
+        let tr = track(
+            &reference.pyramid,
+            pyr,
+            &reference.px,
+            &self.klt(self.opts.temporal_levels),
+        )
+        .map_err(|e| e.to_string())?;
+        let (mut ids, mut px) = (Vec::new(), Vec::new());
+        for (id, t) in reference.ids.iter().zip(&tr) {
+            if t.is_tracked() {
+                ids.push(*id);
+                px.push(t.point);
+            }
+        }
+        if ids.len() < min {
+            return Err(format!("{} landmarks tracked", ids.len()));
+        }
+        let Kinv = &self.K_inv;
+        let k2 = Kinv.fixed_view::<2, 2>(0, 0).into_owned();
+        let pixel_cov = k2 * k2.transpose() * self.opts.vo.sigma_px.powi(2);
+        let T_cam_world_prev = self.T_world_cam.inverse();
+        let R = T_cam_world_prev.r();
+        let (mut pts, mut obs, mut cov) = (Vec::new(), Vec::new(), Vec::new());
+        for (id, x) in ids.iter().zip(&px) {
+            let lm = &self.landmarks[id];
+            let m = Kinv * Vector3::new(x[0], x[1], 1.0);
+            pts.push(lm.p_world);
+            obs.push(Vector2::new(m.x / m.z, m.y / m.z));
+            let mut c = pixel_cov;
+            if self.opts.point_covariance_in_pnp {
+                let q = T_cam_world_prev.transform_point(&lm.p_world);
+                if q.z > 1e-6 {
+                    let iz = 1.0 / q.z;
+                    let J = Matrix2x3::new(iz, 0.0, -q.x * iz * iz, 0.0, iz, -q.y * iz * iz);
+                    c += J * R * lm.cov_world * R.transpose() * J.transpose();
+                }
+            }
+            cov.push(c);
+        }
+        let mut rng = StdRng::seed_from_u64(self.opts.vo.seed.wrapping_add(self.frame));
+        let est = estimate_absolute_pose(
+            &pts,
+            Observations::Normalized {
+                obs: &obs,
+                cov: &cov,
+            },
+            &AbsolutePoseOptions::robust(self.opts.vo.threshold_sigmas),
+            &mut rng,
+        )
+        .map_err(|e| e.to_string())?;
+        let (mut inl_ids, mut inl_px) = (Vec::new(), Vec::new());
+        for (i, ok) in est.inliers.iter().enumerate() {
+            if *ok {
+                inl_ids.push(ids[i]);
+                inl_px.push(px[i]);
+            }
+        }
+        if inl_ids.len() < min {
+            return Err(format!("{} RANSAC inliers", inl_ids.len()));
+        }
+        Ok((est.estimate.T_cam_world, ids.len(), inl_ids, inl_px))
+    }
+
+    /// Makes the frame a keyframe at `T_world_cam`: re-observes the tracked landmarks
+    /// `ids` at `px`, adds new ones, runs the local BA and makes it the reference.
+    fn add_keyframe(
+        &mut self,
+        T_world_cam: Se3,
+        pyr: Pyramid,
+        right: &GrayF32,
+        ids: &[u64],
+        px: &[[f64; 2]],
+        out: &mut LocalBaStep,
+    ) -> Result<(), NavError> {
+        let kf = self.keyframes.len();
+        let restart = ids.is_empty();
+        if restart {
+            self.map_start = kf;
+        }
+        self.keyframes.push(T_world_cam);
+        let room = self.opts.vo.corners.saturating_sub(ids.len());
+        let fresh = self.new_corners(&pyr.levels[0], px, room)?;
+        let mut all: Vec<[f64; 2]> = px.to_vec();
+        all.extend_from_slice(&fresh);
+        let rights = self.stereo_match(&pyr, right, &all)?;
+        for ((id, x), r) in ids.iter().zip(px).zip(&rights) {
+            if let Some(lm) = self.landmarks.get_mut(id) {
+                lm.obs.push(LmObs {
+                    kf,
+                    left: Vector2::new(x[0], x[1]),
+                    right: *r,
+                });
+            }
+        }
+        let R = T_world_cam.r();
+        for (x, r) in fresh.iter().zip(&rights[px.len()..]) {
+            let Some(r) = r else { continue };
+            let (p, c) = stereo_point(&self.rig, x[0], x[1], x[0] - r.x, self.opts.vo.sigma_px);
+            self.landmarks.insert(
+                self.next_id,
+                Landmark {
+                    p_world: T_world_cam.transform_point(&p),
+                    cov_world: R * c * R.transpose(),
+                    obs: vec![LmObs {
+                        kf,
+                        left: Vector2::new(x[0], x[1]),
+                        right: Some(*r),
+                    }],
+                },
+            );
+            self.next_id += 1;
+        }
+        if !restart {
+            out.ba = self.local_ba(kf);
+        }
+        self.forget(kf, restart);
+        // The reference: every landmark observed here.
+        let (mut rids, mut rpx) = (Vec::new(), Vec::new());
+        for (id, lm) in &self.landmarks {
+            if let Some(o) = lm.obs.last().filter(|o| o.kf == kf) {
+                rids.push(*id);
+                rpx.push([o.left.x, o.left.y]);
+            }
+        }
+        self.reference = Some(Reference {
+            kf,
+            frame: self.frame,
+            pyramid: pyr,
+            ids: rids,
+            px: rpx,
+        });
+        self.T_world_cam = self.keyframes[kf];
+        self.frames.push(FrameRecord {
+            kf,
+            T_kf_cam: Se3::identity(),
+        });
+        out.keyframe = true;
+        Ok(())
+    }
+
+    /// Drops landmarks without an observation in the window that follows keyframe `kf`
+    /// (everything but `kf`'s own after a restart).
+    fn forget(&mut self, kf: usize, restart: bool) {
+        let first = if restart {
+            kf
+        } else {
+            (kf + 2).saturating_sub(self.opts.window)
+        };
+        self.landmarks
+            .retain(|_, lm| lm.obs.iter().any(|o| o.kf >= first));
+    }
+
+    /// The local BA after adding keyframe `kf` (module doc, step 4); `None` when nothing is
+    /// free or the solve fails.
+    fn local_ba(&mut self, kf: usize) -> Option<BaReport> {
+        let o = &self.opts;
+        // After a restart the window starts at the restart keyframe (the only one sharing
+        // landmarks with the later ones), which is fixed like the world's first keyframe.
+        let first = (kf + 1).saturating_sub(o.window).max(self.map_start);
+        let first_free = first + o.fixed;
+        if kf < first_free {
+            return None;
+        }
+        let mut problem: Problem<Pinhole> = Problem::default();
+        problem.intrinsics.push(Intrinsics {
+            model: self.cam,
+            params: vec![],
+            constant: true,
+        });
+        let T_right_left = Se3::new(
+            roverloc_geom::lie::So3::identity(),
+            Vector3::new(-self.rig.baseline_m, 0.0, 0.0),
+        );
+        // Pose blocks (and their left/right cameras) created on first use.
+        let mut block_of: BTreeMap<usize, usize> = BTreeMap::new();
+        let mut block_kf = Vec::new();
+        let w = Matrix2::identity() / o.vo.sigma_px;
+        let mut point_ids = Vec::new();
+        let mut obs_of = Vec::new();
+        for (id, lm) in &self.landmarks {
+            if lm.obs.len() < 2 || !lm.obs.iter().any(|x| x.kf >= first_free) {
+                continue;
+            }
+            let j = problem.points.len();
+            problem.points.push(Point {
+                p_world: lm.p_world,
+                constant: false,
+            });
+            point_ids.push(*id);
+            for (k, ob) in lm.obs.iter().enumerate() {
+                let b = *block_of.entry(ob.kf).or_insert_with(|| {
+                    let b = problem.poses.len();
+                    problem.poses.push(PoseBlock {
+                        T_ref_world: self.keyframes[ob.kf].inverse(),
+                        constant: ob.kf < first_free,
+                    });
+                    problem.cameras.push(BaCamera {
+                        pose: b,
+                        intrinsics: 0,
+                        T_cam_ref: None,
+                    });
+                    problem.cameras.push(BaCamera {
+                        pose: b,
+                        intrinsics: 0,
+                        T_cam_ref: Some(T_right_left),
+                    });
+                    block_kf.push(ob.kf);
+                    b
+                });
+                problem.observations.push(Observation {
+                    camera: 2 * b,
+                    point: j,
+                    pixel: ob.left,
+                    sqrt_info: Some(w),
+                });
+                obs_of.push((j, k, false));
+                if let Some(r) = ob.right {
+                    problem.observations.push(Observation {
+                        camera: 2 * b + 1,
+                        point: j,
+                        pixel: r,
+                        sqrt_info: Some(w),
+                    });
+                    obs_of.push((j, k, true));
+                }
+            }
+        }
+        let free_poses = problem.poses.iter().filter(|p| !p.constant).count();
+        if free_poses == 0 || problem.points.is_empty() {
+            return None;
+        }
+        let sopts = SolverOptions {
+            max_iterations: o.ba_iterations,
+            loss: Loss::Huber(o.huber_sigmas),
+            function_tolerance: 1e-5,
+            ..SolverOptions::default()
+        };
+        let summary = roverloc_ba::solve(&mut problem, &sopts).ok()?;
+        for (b, k) in block_kf.iter().enumerate() {
+            if !problem.poses[b].constant {
+                self.keyframes[*k] = problem.poses[b].T_ref_world.inverse();
+            }
+        }
+        // Write the points back and drop the observations that do not fit.
+        let mut bad: Vec<Vec<bool>> = point_ids
+            .iter()
+            .map(|id| vec![false; self.landmarks[id].obs.len()])
+            .collect();
+        for (ob, &(j, k, _)) in problem.observations.iter().zip(&obs_of) {
+            let T = problem.T_cam_world(ob.camera);
+            let q = T.transform_point(&problem.points[ob.point].p_world);
+            let e = roverloc_ba::CameraModel::project(&self.cam, &[], &q, None) - ob.pixel;
+            if !(e.norm() <= o.outlier_px) {
+                bad[j][k] = true;
+            }
+        }
+        let mut rejected = 0;
+        for (j, id) in point_ids.iter().enumerate() {
+            let Some(lm) = self.landmarks.get_mut(id) else {
+                continue;
+            };
+            lm.p_world = problem.points[j].p_world;
+            let before = lm.obs.len();
+            let mut k = 0;
+            lm.obs.retain(|_| {
+                k += 1;
+                !bad[j][k - 1]
+            });
+            rejected += before - lm.obs.len();
+        }
+        self.landmarks.retain(|_, lm| !lm.obs.is_empty());
+        Some(BaReport {
+            free_poses,
+            points: point_ids.len(),
+            observations: problem.observations.len(),
+            iterations: summary.iterations,
+            initial_cost: summary.initial_cost,
+            final_cost: summary.final_cost,
+            rejected,
+            seconds: summary.time_s,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+    use rand_distr::{Distribution, Normal};
+    use roverloc_geom::lie::So3;
+    use roverloc_image::synthetic::Texture;
+
+    use super::*;
+    use crate::vo::StereoVo;
+
+    const W: u32 = 320;
+    const H: u32 = 240;
+
+    fn K() -> Matrix3<f64> {
+        Matrix3::new(300.0, 0.0, 159.5, 0.0, 300.0, 119.5, 0.0, 0.0, 1.0)
+    }
+
+    /// A textured plane `n · p = 6` (tilted: depth grows towards the bottom rows) with the
+    /// texture pre-sampled at 25 texels per metre (bilinear between texels, so the scene is
+    /// one fixed function of the plane point), seen by cameras at `T_world_cam`.
+    struct Scene {
+        atlas: Vec<f32>,
+        aw: usize,
+        ah: usize,
+        origin: (f64, f64),
+    }
+
+    impl Scene {
+        const TEXELS_PER_M: f64 = 25.0;
+
+        fn new(seed: u64) -> Self {
+            let tex = Texture::new(seed);
+            let (aw, ah, origin) = (500usize, 300usize, (-8.0, -6.0));
+            let mut atlas = vec![0f32; aw * ah];
+            for j in 0..ah {
+                for i in 0..aw {
+                    atlas[j * aw + i] = tex.value(i as f64, j as f64) as f32;
+                }
+            }
+            Self {
+                atlas,
+                aw,
+                ah,
+                origin,
+            }
+        }
+
+        fn sample(&self, x: f64, y: f64) -> f32 {
+            let u = ((x - self.origin.0) * Self::TEXELS_PER_M).clamp(0.0, self.aw as f64 - 2.0);
+            let v = ((y - self.origin.1) * Self::TEXELS_PER_M).clamp(0.0, self.ah as f64 - 2.0);
+            let (i, j) = (u as usize, v as usize);
+            let (a, b) = ((u - i as f64) as f32, (v - j as f64) as f32);
+            let at = |i: usize, j: usize| self.atlas[j * self.aw + i];
+            let top = at(i, j) + a * (at(i + 1, j) - at(i, j));
+            let bot = at(i, j + 1) + a * (at(i + 1, j + 1) - at(i, j + 1));
+            top + b * (bot - top)
+        }
+
+        fn render(&self, T_world_cam: &Se3, noise: f64, rng: &mut StdRng) -> GrayF32 {
+            let n = Vector3::new(0.0, -0.15, 1.0);
+            let (K, R, c) = (K(), T_world_cam.r(), T_world_cam.t());
+            let normal = Normal::new(0.0, noise.max(1e-12)).unwrap();
+            let mut img = GrayF32::from_fn(W, H, |u, v| {
+                let r = R * Vector3::new(
+                    (f64::from(u) - K[(0, 2)]) / K[(0, 0)],
+                    (f64::from(v) - K[(1, 2)]) / K[(1, 1)],
+                    1.0,
+                );
+                let lambda = (6.0 - n.dot(&c)) / n.dot(&r);
+                let p = c + lambda * r;
+                self.sample(p.x, p.y)
+            })
+            .unwrap();
+            if noise > 0.0 {
+                for v in img.data_mut() {
+                    *v += normal.sample(rng) as f32;
+                }
+            }
+            img
+        }
+    }
+
+    fn rig() -> StereoRig {
+        StereoRig {
+            K: K(),
+            baseline_m: 0.3,
+        }
+    }
+
+    /// The true `T_world_cam` of frame `k`: a sideways drive along +x with a slow yaw sway.
+    fn truth(k: usize) -> Se3 {
+        let t = k as f64;
+        Se3::new(
+            So3::exp(&Vector3::new(0.0, 0.03 * (t / 4.0).sin(), 0.0)),
+            Vector3::new(0.12 * t, 0.01 * (t / 3.0).sin(), 0.02 * t),
+        )
+    }
+
+    fn stereo_pair(scene: &Scene, T: &Se3, noise: f64, rng: &mut StdRng) -> (GrayF32, GrayF32) {
+        let T_left_right = Se3::new(So3::identity(), Vector3::new(0.3, 0.0, 0.0));
+        (
+            scene.render(T, noise, rng),
+            scene.render(&(*T * T_left_right), noise, rng),
+        )
+    }
+
+    fn test_options() -> LocalBaOptions {
+        LocalBaOptions {
+            vo: VoOptions {
+                corners: 400,
+                ..VoOptions::default()
+            },
+            kf_max_frames: 3,
+            ..LocalBaOptions::default()
+        }
+    }
+
+    /// RMS position error over a trajectory.
+    fn rms(est: &[Se3], n: usize) -> f64 {
+        let s: f64 = (0..n)
+            .map(|k| (est[k].t() - truth(k).t()).norm_squared())
+            .sum();
+        (s / n as f64).sqrt()
+    }
+
+    #[test]
+    fn local_ba_drifts_less_than_frame_to_frame_on_a_rendered_sequence() {
+        let scene = Scene::new(3);
+        let mut rng = StdRng::seed_from_u64(11);
+        let n = 14;
+        let frames: Vec<(GrayF32, GrayF32)> = (0..n)
+            .map(|k| stereo_pair(&scene, &truth(k), 0.05, &mut rng))
+            .collect();
+        let opts = test_options();
+        let mut f2f = StereoVo::new(rig(), opts.vo.clone()).unwrap();
+        let mut lba = LocalBaVo::new(rig(), opts).unwrap();
+        let mut f2f_poses = Vec::new();
+        let mut bas = 0;
+        for (k, (l, r)) in frames.iter().enumerate() {
+            let a = f2f.step(l, r).unwrap();
+            assert!(a.lost.is_none(), "f2f frame {k}: {:?}", a.lost);
+            f2f_poses.push(a.T_world_cam);
+            let b = lba.step(l, r).unwrap();
+            assert!(
+                b.step.lost.is_none(),
+                "local BA frame {k}: {:?}",
+                b.step.lost
+            );
+            if let Some(ba) = &b.ba {
+                bas += 1;
+                assert!(ba.final_cost <= ba.initial_cost, "{ba:?}");
+            }
+        }
+        assert!(bas >= 3, "{bas} BA runs");
+        let est = lba.trajectory();
+        assert_eq!(est.len(), n);
+        let (e_f2f, e_lba) = (rms(&f2f_poses, n), rms(&est, n));
+        let end_f2f = (f2f_poses[n - 1].t() - truth(n - 1).t()).norm();
+        let end_lba = (est[n - 1].t() - truth(n - 1).t()).norm();
+        eprintln!("RMS f2f {e_f2f:.5} m, local BA {e_lba:.5} m; end {end_f2f:.5} / {end_lba:.5} m");
+        assert!(e_lba < 0.7 * e_f2f, "RMS f2f {e_f2f} m, local BA {e_lba} m");
+        assert!(
+            end_lba < 0.7 * end_f2f,
+            "end f2f {end_f2f} m, local BA {end_lba} m"
+        );
+        let path = (truth(n - 1).t() - truth(0).t()).norm();
+        assert!(end_lba < 0.02 * path, "end error {end_lba} m over {path} m");
+    }
+
+    #[test]
+    fn a_still_camera_stays_put_and_is_adjusted() {
+        let scene = Scene::new(5);
+        let mut rng = StdRng::seed_from_u64(2);
+        let mut vo = LocalBaVo::new(rig(), test_options()).unwrap();
+        let mut bas = 0;
+        for _ in 0..8 {
+            let (l, r) = stereo_pair(&scene, &Se3::identity(), 0.01, &mut rng);
+            let s = vo.step(&l, &r).unwrap();
+            assert!(s.step.lost.is_none());
+            bas += usize::from(s.ba.is_some());
+        }
+        // No motion: keyframes only by the frame-count rule, and the BA still runs on them.
+        assert!(bas >= 2, "{bas} BA runs");
+        for T in vo.trajectory() {
+            assert!(T.t().norm() < 2e-3, "{:?}", T.t());
+            assert!(T.rotation.log().norm() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn a_textureless_frame_restarts_the_map_and_the_sequence_goes_on() {
+        let scene = Scene::new(7);
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut vo = LocalBaVo::new(rig(), test_options()).unwrap();
+        let flat = GrayF32::from_fn(W, H, |_, _| 0.5).unwrap();
+        let mut lost = Vec::new();
+        for k in 0..7 {
+            let s = if k == 3 {
+                vo.step(&flat, &flat).unwrap()
+            } else {
+                let (l, r) = stereo_pair(&scene, &truth(k), 0.0, &mut rng);
+                vo.step(&l, &r).unwrap()
+            };
+            if s.step.lost.is_some() {
+                lost.push(k);
+            }
+        }
+        // Frame 3 is lost (pose held); frame 4 finds no landmarks in the flat keyframe and is
+        // lost too, restarting the map on texture; frames 5 and 6 track again.
+        assert_eq!(lost, vec![3, 4]);
+        let est = vo.trajectory();
+        assert_eq!(est.len(), 7);
+        assert!(
+            est[3].minus(&est[2]).norm() < 1e-12,
+            "frame 3 keeps frame 2's pose"
+        );
+        // Motion after the restart is measured again: frames 4 → 6 move like the truth.
+        let d_est = est[4].inverse() * est[6];
+        let d_true = truth(4).inverse() * truth(6);
+        assert!((d_est.t() - d_true.t()).norm() < 0.01, "{d_est:?}");
+    }
+
+    #[test]
+    fn bad_rigs_options_and_images_are_errors() {
+        let bad = StereoRig {
+            K: K(),
+            baseline_m: -1.0,
+        };
+        assert!(LocalBaVo::new(bad, LocalBaOptions::default()).is_err());
+        for opts in [
+            LocalBaOptions {
+                window: 1,
+                ..LocalBaOptions::default()
+            },
+            LocalBaOptions {
+                fixed: 0,
+                ..LocalBaOptions::default()
+            },
+            LocalBaOptions {
+                outlier_px: f64::NAN,
+                ..LocalBaOptions::default()
+            },
+        ] {
+            let e = LocalBaVo::new(rig(), opts).err().unwrap().to_string();
+            assert!(e.contains("options"), "{e}");
+        }
+        let mut vo = LocalBaVo::new(rig(), LocalBaOptions::default()).unwrap();
+        let tex = Texture::new(1);
+        let (a, b) = (tex.render(W, H), tex.render(300, H));
+        assert!(vo.step(&a, &b).unwrap_err().to_string().contains("differ"));
+        vo.step(&a, &a).unwrap();
+        let e = vo.step(&b, &b).unwrap_err().to_string();
+        assert!(e.contains("previous frame"), "{e}");
+    }
+
+    #[test]
+    fn pinhole_jacobian_matches_central_differences() {
+        use roverloc_ba::CameraModel;
+        let cam = Pinhole {
+            fx: 700.0,
+            fy: 690.0,
+            cx: 600.0,
+            cy: 180.0,
+        };
+        let p = Vector3::new(1.2, -0.7, 9.0);
+        let mut J = Matrix2x3::zeros();
+        let px = cam.project(&[], &p, Some((&mut J, &mut [])));
+        assert_eq!(px, cam.project(&[], &p, None));
+        for k in 0..3 {
+            let (mut a, mut b) = (p, p);
+            a[k] += 1e-6;
+            b[k] -= 1e-6;
+            let d = (cam.project(&[], &a, None) - cam.project(&[], &b, None)) / 2e-6;
+            assert!((d - J.column(k)).norm() < 1e-5, "column {k}");
+        }
+        let q = cam.project(&[], &Vector3::new(0.0, 0.0, -1.0), Some((&mut J, &mut [])));
+        assert!(q.x >= FAR_PX && J.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn stereo_point_covariance_matches_monte_carlo() {
+        let rig = StereoRig {
+            K: Matrix3::new(700.0, 0.0, 600.0, 0.0, 700.0, 180.0, 0.0, 0.0, 1.0),
+            baseline_m: 0.54,
+        };
+        let (u, v, d, s) = (800.0, 250.0, 40.0, 0.5);
+        let (p, cov) = stereo_point(&rig, u, v, d, s);
+        assert!((p.z - 700.0 * 0.54 / 40.0).abs() < 1e-12);
+        let mut rng = StdRng::seed_from_u64(9);
+        let g = Normal::new(0.0, s).unwrap();
+        let n = 20000;
+        let samples: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                let (ul, vl, ur) = (
+                    u + g.sample(&mut rng),
+                    v + g.sample(&mut rng),
+                    u - d + g.sample(&mut rng),
+                );
+                stereo_point(&rig, ul, vl, ul - ur, s).0
+            })
+            .collect();
+        let mean = samples.iter().sum::<Vector3<f64>>() / n as f64;
+        let mc = samples
+            .iter()
+            .map(|x| (x - mean) * (x - mean).transpose())
+            .sum::<Matrix3<f64>>()
+            / (n - 1) as f64;
+        for i in 0..3 {
+            let rel = (mc[(i, i)] / cov[(i, i)] - 1.0).abs();
+            assert!(rel < 0.05, "axis {i}: MC {} vs {}", mc[(i, i)], cov[(i, i)]);
+        }
+    }
+}
