@@ -116,6 +116,8 @@ pub struct LocalBaOptions {
     pub outlier_px: f64,
     /// Add each landmark's projected covariance to its pixel covariance in the PnP.
     pub point_covariance_in_pnp: bool,
+    /// No new landmarks within this many pixels of the left and right image borders.
+    pub border_px: f64,
 }
 
 impl Default for LocalBaOptions {
@@ -134,6 +136,7 @@ impl Default for LocalBaOptions {
             huber_sigmas: 2.0,
             outlier_px: 3.0,
             point_covariance_in_pnp: false,
+            border_px: 0.0,
         }
     }
 }
@@ -332,6 +335,8 @@ impl LocalBaVo {
             Some(
                 "kf_max_distance_m, kf_max_angle_rad, huber_sigmas and outlier_px must be positive",
             )
+        } else if !(opts.border_px >= 0.0) {
+            Some("border_px must be ≥ 0")
         } else if opts.kf_max_frames == 0 {
             Some("kf_max_frames must be ≥ 1")
         } else {
@@ -442,10 +447,17 @@ impl LocalBaVo {
             grid[iy * gw + ix].push(*p);
         }
         let d2 = cell * cell;
+        let (lo, hi) = (
+            self.opts.border_px,
+            f64::from(w) - 1.0 - self.opts.border_px,
+        );
         let mut out = Vec::new();
         for c in &corners {
             if out.len() >= max {
                 break;
+            }
+            if c.x < lo || c.x > hi {
+                continue;
             }
             let p = [c.x, c.y];
             let (ix, iy) = idx(&p);

@@ -87,6 +87,20 @@ pub struct VoArgs {
     /// Keyframes in the local BA window (`--mode local-ba`).
     #[arg(long, default_value_t = LocalBaOptions::default().window)]
     window: usize,
+    /// A new keyframe at the latest after this many frames (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().kf_max_frames)]
+    kf_max_frames: usize,
+    /// A new keyframe when fewer than this fraction of its landmarks are tracked inliers
+    /// (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().kf_min_tracked_fraction)]
+    kf_min_fraction: f64,
+    /// No new landmarks within this many pixels of the left and right image borders
+    /// (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().border_px)]
+    border: f64,
+    /// Weight the PnP by each landmark's projected covariance as well (`--mode local-ba`).
+    #[arg(long)]
+    point_cov_pnp: bool,
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
@@ -132,6 +146,10 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             LocalBaOptions {
                 vo: vo_opts,
                 window: args.window,
+                kf_max_frames: args.kf_max_frames,
+                kf_min_tracked_fraction: args.kf_min_fraction,
+                border_px: args.border,
+                point_covariance_in_pnp: args.point_cov_pnp,
                 ..LocalBaOptions::default()
             },
         )?)),
