@@ -118,6 +118,11 @@ pub struct LocalBaOptions {
     pub point_covariance_in_pnp: bool,
     /// No new landmarks within this many pixels of the left and right image borders.
     pub border_px: f64,
+    /// Estimate a radial term `k₁` of the rectified pair in the local BA (self-calibration,
+    /// module doc) and undistort with it; `false` keeps `k₁ = 0`.
+    pub self_calibrate: bool,
+    /// Fewest free keyframes in a window for `k₁` to be free in it.
+    pub calibrate_min_free: usize,
 }
 
 impl Default for LocalBaOptions {
@@ -137,6 +142,8 @@ impl Default for LocalBaOptions {
             outlier_px: 3.0,
             point_covariance_in_pnp: false,
             border_px: 0.0,
+            self_calibrate: false,
+            calibrate_min_free: 3,
         }
     }
 }
@@ -160,6 +167,8 @@ pub struct BaReport {
     pub rejected: usize,
     /// Wall time of the solve, seconds.
     pub seconds: f64,
+    /// The radial term `k₁` after the solve.
+    pub k1: f64,
 }
 
 /// What [`LocalBaVo::step`] did for one frame.
@@ -208,7 +217,10 @@ struct FrameRecord {
     T_kf_cam: Se3,
 }
 
-/// The rectified pinhole projection of the BA (fixed intrinsics `[f_x, f_y, c_x, c_y]`).
+/// The rectified pinhole projection of the BA with one radial term shared by both cameras of
+/// the pair: `x = X/Z`, `y = Y/Z`, `s = 1 + k₁ (x² + y²)`, `u = f_x s x + c_x`,
+/// `v = f_y s y + c_y`; the parameter block is `[k₁]` (0 for the calibrated images as they
+/// are).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Pinhole {
     fx: f64,
@@ -217,36 +229,61 @@ struct Pinhole {
     cy: f64,
 }
 
+impl Pinhole {
+    /// The ideal (distortion-free) pixel of an observed pixel under `k1` (fixed-point
+    /// inversion of the radial term; exact for `k1 = 0`).
+    fn undistort(&self, px: [f64; 2], k1: f64) -> [f64; 2] {
+        let (xd, yd) = ((px[0] - self.cx) / self.fx, (px[1] - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        if k1 != 0.0 {
+            for _ in 0..6 {
+                let s = 1.0 + k1 * (x * x + y * y);
+                (x, y) = (xd / s, yd / s);
+            }
+        }
+        [self.fx * x + self.cx, self.fy * y + self.cy]
+    }
+}
+
 impl roverloc_ba::CameraModel for Pinhole {
     fn num_params(&self) -> usize {
-        0
+        1
     }
 
     fn project(
         &self,
-        _params: &[f64],
+        params: &[f64],
         p: &Vector3<f64>,
         jac: Option<(&mut Matrix2x3<f64>, &mut [f64])>,
     ) -> Vector2<f64> {
         if p.z.is_nan() || p.z <= 1e-9 {
-            // Behind the camera: a far pixel with a zero Jacobian (a step there is rejected).
-            if let Some((j, _)) = jac {
+            // Behind the camera: a far pixel with zero Jacobians (a step there is rejected).
+            if let Some((j, jp)) = jac {
                 *j = Matrix2x3::zeros();
+                jp.iter_mut().for_each(|v| *v = 0.0);
             }
             return Vector2::new(FAR_PX, FAR_PX);
         }
+        let k1 = params[0];
         let iz = 1.0 / p.z;
-        if let Some((j, _)) = jac {
-            *j = Matrix2x3::new(
-                self.fx * iz,
-                0.0,
-                -self.fx * p.x * iz * iz,
-                0.0,
-                self.fy * iz,
-                -self.fy * p.y * iz * iz,
+        let (x, y) = (p.x * iz, p.y * iz);
+        let r2 = x * x + y * y;
+        let s = 1.0 + k1 * r2;
+        if let Some((j, jp)) = jac {
+            // d(s·x, s·y)/d(x, y), then d(x, y)/dP.
+            let D = Matrix2::new(
+                s + 2.0 * k1 * x * x,
+                2.0 * k1 * x * y,
+                2.0 * k1 * x * y,
+                s + 2.0 * k1 * y * y,
             );
+            let F = Matrix2::new(self.fx, 0.0, 0.0, self.fy);
+            let dxy = Matrix2x3::new(iz, 0.0, -x * iz, 0.0, iz, -y * iz);
+            *j = F * D * dxy;
+            jp[0] = self.fx * x * r2;
+            jp[1] = self.fy * y * r2;
         }
-        Vector2::new(self.fx * p.x * iz + self.cx, self.fy * p.y * iz + self.cy)
+        Vector2::new(self.fx * s * x + self.cx, self.fy * s * y + self.cy)
     }
 }
 
@@ -289,6 +326,8 @@ pub struct LocalBaVo {
     rig: StereoRig,
     K_inv: Matrix3<f64>,
     cam: Pinhole,
+    /// Current radial term of the pair (module doc).
+    k1: f64,
     opts: LocalBaOptions,
     /// `T_world_cam` of every keyframe.
     keyframes: Vec<Se3>,
@@ -355,6 +394,7 @@ impl LocalBaVo {
             rig,
             K_inv,
             cam,
+            k1: 0.0,
             opts,
             keyframes: Vec::new(),
             landmarks: BTreeMap::new(),
@@ -379,6 +419,11 @@ impl LocalBaVo {
     /// Number of keyframes so far.
     pub fn keyframes(&self) -> usize {
         self.keyframes.len()
+    }
+
+    /// The current radial term `k₁` of the pair (0 without self-calibration).
+    pub fn k1(&self) -> f64 {
+        self.k1
     }
 
     fn klt(&self, levels: usize) -> KltOptions {
@@ -597,6 +642,7 @@ impl LocalBaVo {
         let (mut pts, mut obs, mut cov) = (Vec::new(), Vec::new(), Vec::new());
         for (id, x) in ids.iter().zip(&px) {
             let lm = &self.landmarks[id];
+            let x = self.cam.undistort(*x, self.k1);
             let m = Kinv * Vector3::new(x[0], x[1], 1.0);
             pts.push(lm.p_world);
             obs.push(Vector2::new(m.x / m.z, m.y / m.z));
@@ -669,7 +715,15 @@ impl LocalBaVo {
         let R = T_world_cam.r();
         for (x, r) in fresh.iter().zip(&rights[px.len()..]) {
             let Some(r) = r else { continue };
-            let (p, c) = stereo_point(&self.rig, x[0], x[1], x[0] - r.x, self.opts.vo.sigma_px);
+            let (ul, ur) = (
+                self.cam.undistort(*x, self.k1),
+                self.cam.undistort([r.x, r.y], self.k1),
+            );
+            let d = ul[0] - ur[0];
+            if d < self.opts.vo.min_disparity_px {
+                continue;
+            }
+            let (p, c) = stereo_point(&self.rig, ul[0], ul[1], d, self.opts.vo.sigma_px);
             self.landmarks.insert(
                 self.next_id,
                 Landmark {
@@ -738,7 +792,7 @@ impl LocalBaVo {
         let mut problem: Problem<Pinhole> = Problem::default();
         problem.intrinsics.push(Intrinsics {
             model: self.cam,
-            params: vec![],
+            params: vec![self.k1],
             constant: true,
         });
         let T_right_left = Se3::new(
@@ -803,6 +857,7 @@ impl LocalBaVo {
         if free_poses == 0 || problem.points.is_empty() {
             return None;
         }
+        problem.intrinsics[0].constant = !(o.self_calibrate && free_poses >= o.calibrate_min_free);
         let sopts = SolverOptions {
             max_iterations: o.ba_iterations,
             loss: Loss::Huber(o.huber_sigmas),
@@ -810,6 +865,10 @@ impl LocalBaVo {
             ..SolverOptions::default()
         };
         let summary = roverloc_ba::solve(&mut problem, &sopts).ok()?;
+        let k1 = problem.intrinsics[0].params[0];
+        if k1.is_finite() && k1.abs() < 0.5 {
+            self.k1 = k1;
+        }
         for (b, k) in block_kf.iter().enumerate() {
             if !problem.poses[b].constant {
                 self.keyframes[*k] = problem.poses[b].T_ref_world.inverse();
@@ -823,7 +882,7 @@ impl LocalBaVo {
         for (ob, &(j, k, _)) in problem.observations.iter().zip(&obs_of) {
             let T = problem.T_cam_world(ob.camera);
             let q = T.transform_point(&problem.points[ob.point].p_world);
-            let e = roverloc_ba::CameraModel::project(&self.cam, &[], &q, None) - ob.pixel;
+            let e = roverloc_ba::CameraModel::project(&self.cam, &[k1], &q, None) - ob.pixel;
             if !(e.norm() <= o.outlier_px) {
                 bad[j][k] = true;
             }
@@ -852,6 +911,7 @@ impl LocalBaVo {
             final_cost: summary.final_cost,
             rejected,
             seconds: summary.time_s,
+            k1: self.k1,
         })
     }
 }
@@ -1120,19 +1180,30 @@ mod tests {
             cx: 600.0,
             cy: 180.0,
         };
-        let p = Vector3::new(1.2, -0.7, 9.0);
-        let mut J = Matrix2x3::zeros();
-        let px = cam.project(&[], &p, Some((&mut J, &mut [])));
-        assert_eq!(px, cam.project(&[], &p, None));
-        for k in 0..3 {
-            let (mut a, mut b) = (p, p);
-            a[k] += 1e-6;
-            b[k] -= 1e-6;
-            let d = (cam.project(&[], &a, None) - cam.project(&[], &b, None)) / 2e-6;
-            assert!((d - J.column(k)).norm() < 1e-5, "column {k}");
+        let p = Vector3::new(1.2, -0.7, 4.0);
+        for k1 in [0.0, -0.08] {
+            let mut J = Matrix2x3::zeros();
+            let mut Jk = [0.0; 2];
+            let px = cam.project(&[k1], &p, Some((&mut J, &mut Jk)));
+            assert_eq!(px, cam.project(&[k1], &p, None));
+            for k in 0..3 {
+                let (mut a, mut b) = (p, p);
+                a[k] += 1e-6;
+                b[k] -= 1e-6;
+                let d = (cam.project(&[k1], &a, None) - cam.project(&[k1], &b, None)) / 2e-6;
+                assert!((d - J.column(k)).norm() < 1e-5, "column {k}");
+            }
+            let d = (cam.project(&[k1 + 1e-7], &p, None) - cam.project(&[k1 - 1e-7], &p, None))
+                / 2e-7;
+            assert!((d - Vector2::new(Jk[0], Jk[1])).norm() < 1e-4, "k1 column");
+            // Undistorting the projection gives the ideal pinhole pixel back.
+            let ideal = cam.project(&[0.0], &p, None);
+            let back = cam.undistort([px.x, px.y], k1);
+            assert!((Vector2::new(back[0], back[1]) - ideal).norm() < 1e-6);
         }
-        let q = cam.project(&[], &Vector3::new(0.0, 0.0, -1.0), Some((&mut J, &mut [])));
-        assert!(q.x >= FAR_PX && J.iter().all(|v| *v == 0.0));
+        let (mut J, mut Jk) = (Matrix2x3::zeros(), [1.0; 2]);
+        let q = cam.project(&[0.0], &Vector3::new(0.0, 0.0, -1.0), Some((&mut J, &mut Jk)));
+        assert!(q.x >= FAR_PX && J.iter().all(|v| *v == 0.0) && Jk == [0.0; 2]);
     }
 
     #[test]

@@ -101,6 +101,9 @@ pub struct VoArgs {
     /// Weight the PnP by each landmark's projected covariance as well (`--mode local-ba`).
     #[arg(long)]
     point_cov_pnp: bool,
+    /// Estimate a radial term of the rectified pair in the local BA (`--mode local-ba`).
+    #[arg(long)]
+    self_calibrate: bool,
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
@@ -150,6 +153,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
                 kf_min_tracked_fraction: args.kf_min_fraction,
                 border_px: args.border,
                 point_covariance_in_pnp: args.point_cov_pnp,
+                self_calibrate: args.self_calibrate,
                 ..LocalBaOptions::default()
             },
         )?)),
@@ -258,7 +262,7 @@ impl Method {
                         "free_poses": b.free_poses, "points": b.points,
                         "observations": b.observations, "iterations": b.iterations,
                         "initial_cost": b.initial_cost, "final_cost": b.final_cost,
-                        "rejected": b.rejected, "seconds": b.seconds,
+                        "rejected": b.rejected, "seconds": b.seconds, "k1": b.k1,
                     })
                 });
                 let extra = LocalBaExtra {
