@@ -121,8 +121,10 @@ pub struct LocalBaOptions {
     /// Estimate a radial term `k₁` of the rectified pair in the local BA (self-calibration,
     /// module doc) and undistort with it; `false` keeps `k₁ = 0`.
     pub self_calibrate: bool,
-    /// Fewest free keyframes in a window for `k₁` to be free in it.
+    /// Fewest free keyframes in a window for the calibration to be free in it.
     pub calibrate_min_free: usize,
+    /// With `self_calibrate`, also the right camera's horizontal scale `a`.
+    pub calibrate_right_scale: bool,
 }
 
 impl Default for LocalBaOptions {
@@ -144,6 +146,7 @@ impl Default for LocalBaOptions {
             border_px: 0.0,
             self_calibrate: false,
             calibrate_min_free: 3,
+            calibrate_right_scale: false,
         }
     }
 }
@@ -167,8 +170,8 @@ pub struct BaReport {
     pub rejected: usize,
     /// Wall time of the solve, seconds.
     pub seconds: f64,
-    /// The radial term `k₁` after the solve.
-    pub k1: f64,
+    /// The self-calibration after the solve, `[k₁ left, k₁ right, a right]`.
+    pub calibration: [f64; 3],
 }
 
 /// What [`LocalBaVo::step`] did for one frame.
@@ -217,23 +220,28 @@ struct FrameRecord {
     T_kf_cam: Se3,
 }
 
-/// The rectified pinhole projection of the BA with one radial term shared by both cameras of
-/// the pair: `x = X/Z`, `y = Y/Z`, `s = 1 + k₁ (x² + y²)`, `u = f_x s x + c_x`,
-/// `v = f_y s y + c_y`; the parameter block is `[k₁]` (0 for the calibrated images as they
-/// are).
+/// The rectified pinhole projection of the BA with a radial term and, for the right camera,
+/// a horizontal scale: `x = X/Z`, `y = Y/Z`, `s = 1 + k₁ (x² + y²)`,
+/// `u = f_x (1 + a) s x + c_x`, `v = f_y s y + c_y`. Parameters `[k₁]` (left camera, `a = 0`)
+/// or `[k₁, a]` (`x_scale`); all zero for the calibrated images as they are.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Pinhole {
     fx: f64,
     fy: f64,
     cx: f64,
     cy: f64,
+    x_scale: bool,
 }
 
 impl Pinhole {
-    /// The ideal (distortion-free) pixel of an observed pixel under `k1` (fixed-point
-    /// inversion of the radial term; exact for `k1 = 0`).
-    fn undistort(&self, px: [f64; 2], k1: f64) -> [f64; 2] {
-        let (xd, yd) = ((px[0] - self.cx) / self.fx, (px[1] - self.cy) / self.fy);
+    /// The ideal (distortion-free) pixel of an observed pixel under `params` (fixed-point
+    /// inversion of the radial term; exact for zero parameters).
+    fn undistort(&self, px: [f64; 2], params: &[f64]) -> [f64; 2] {
+        let (k1, a) = (params[0], params.get(1).copied().unwrap_or(0.0));
+        let (xd, yd) = (
+            (px[0] - self.cx) / (self.fx * (1.0 + a)),
+            (px[1] - self.cy) / self.fy,
+        );
         let (mut x, mut y) = (xd, yd);
         if k1 != 0.0 {
             for _ in 0..6 {
@@ -247,7 +255,7 @@ impl Pinhole {
 
 impl roverloc_ba::CameraModel for Pinhole {
     fn num_params(&self) -> usize {
-        1
+        if self.x_scale { 2 } else { 1 }
     }
 
     fn project(
@@ -264,7 +272,7 @@ impl roverloc_ba::CameraModel for Pinhole {
             }
             return Vector2::new(FAR_PX, FAR_PX);
         }
-        let k1 = params[0];
+        let (k1, a) = (params[0], if self.x_scale { params[1] } else { 0.0 });
         let iz = 1.0 / p.z;
         let (x, y) = (p.x * iz, p.y * iz);
         let r2 = x * x + y * y;
@@ -277,13 +285,20 @@ impl roverloc_ba::CameraModel for Pinhole {
                 2.0 * k1 * x * y,
                 s + 2.0 * k1 * y * y,
             );
-            let F = Matrix2::new(self.fx, 0.0, 0.0, self.fy);
+            let F = Matrix2::new(self.fx * (1.0 + a), 0.0, 0.0, self.fy);
             let dxy = Matrix2x3::new(iz, 0.0, -x * iz, 0.0, iz, -y * iz);
             *j = F * D * dxy;
-            jp[0] = self.fx * x * r2;
+            jp[0] = self.fx * (1.0 + a) * x * r2;
             jp[1] = self.fy * y * r2;
+            if self.x_scale {
+                jp[2] = self.fx * s * x;
+                jp[3] = 0.0;
+            }
         }
-        Vector2::new(self.fx * s * x + self.cx, self.fy * s * y + self.cy)
+        Vector2::new(
+            self.fx * (1.0 + a) * s * x + self.cx,
+            self.fy * s * y + self.cy,
+        )
     }
 }
 
@@ -326,8 +341,9 @@ pub struct LocalBaVo {
     rig: StereoRig,
     K_inv: Matrix3<f64>,
     cam: Pinhole,
-    /// Current radial term of the pair (module doc).
-    k1: f64,
+    cam_right: Pinhole,
+    /// Current parameters of the left (`[k₁]`) and right (`[k₁, a]`) camera models.
+    calib: [Vec<f64>; 2],
     opts: LocalBaOptions,
     /// `T_world_cam` of every keyframe.
     keyframes: Vec<Se3>,
@@ -389,12 +405,20 @@ impl LocalBaVo {
             fy: K[(1, 1)],
             cx: K[(0, 2)],
             cy: K[(1, 2)],
+            x_scale: false,
         };
         Ok(Self {
             rig,
             K_inv,
             cam,
-            k1: 0.0,
+            cam_right: Pinhole {
+                x_scale: opts.calibrate_right_scale,
+                ..cam
+            },
+            calib: [
+                vec![0.0],
+                vec![0.0; 1 + usize::from(opts.calibrate_right_scale)],
+            ],
             opts,
             keyframes: Vec::new(),
             landmarks: BTreeMap::new(),
@@ -421,9 +445,13 @@ impl LocalBaVo {
         self.keyframes.len()
     }
 
-    /// The current radial term `k₁` of the pair (0 without self-calibration).
-    pub fn k1(&self) -> f64 {
-        self.k1
+    /// The current self-calibration: `[k₁ left, k₁ right, a right]` (zeros without it).
+    pub fn calibration(&self) -> [f64; 3] {
+        [
+            self.calib[0][0],
+            self.calib[1][0],
+            self.calib[1].get(1).copied().unwrap_or(0.0),
+        ]
     }
 
     fn klt(&self, levels: usize) -> KltOptions {
@@ -642,7 +670,7 @@ impl LocalBaVo {
         let (mut pts, mut obs, mut cov) = (Vec::new(), Vec::new(), Vec::new());
         for (id, x) in ids.iter().zip(&px) {
             let lm = &self.landmarks[id];
-            let x = self.cam.undistort(*x, self.k1);
+            let x = self.cam.undistort(*x, &self.calib[0]);
             let m = Kinv * Vector3::new(x[0], x[1], 1.0);
             pts.push(lm.p_world);
             obs.push(Vector2::new(m.x / m.z, m.y / m.z));
@@ -716,8 +744,8 @@ impl LocalBaVo {
         for (x, r) in fresh.iter().zip(&rights[px.len()..]) {
             let Some(r) = r else { continue };
             let (ul, ur) = (
-                self.cam.undistort(*x, self.k1),
-                self.cam.undistort([r.x, r.y], self.k1),
+                self.cam.undistort(*x, &self.calib[0]),
+                self.cam_right.undistort([r.x, r.y], &self.calib[1]),
             );
             let d = ul[0] - ur[0];
             if d < self.opts.vo.min_disparity_px {
@@ -790,11 +818,13 @@ impl LocalBaVo {
             return None;
         }
         let mut problem: Problem<Pinhole> = Problem::default();
-        problem.intrinsics.push(Intrinsics {
-            model: self.cam,
-            params: vec![self.k1],
-            constant: true,
-        });
+        for (model, params) in [(self.cam, &self.calib[0]), (self.cam_right, &self.calib[1])] {
+            problem.intrinsics.push(Intrinsics {
+                model,
+                params: params.clone(),
+                constant: true,
+            });
+        }
         let T_right_left = Se3::new(
             roverloc_geom::lie::So3::identity(),
             Vector3::new(-self.rig.baseline_m, 0.0, 0.0),
@@ -829,7 +859,7 @@ impl LocalBaVo {
                     });
                     problem.cameras.push(BaCamera {
                         pose: b,
-                        intrinsics: 0,
+                        intrinsics: 1,
                         T_cam_ref: Some(T_right_left),
                     });
                     block_kf.push(ob.kf);
@@ -857,7 +887,9 @@ impl LocalBaVo {
         if free_poses == 0 || problem.points.is_empty() {
             return None;
         }
-        problem.intrinsics[0].constant = !(o.self_calibrate && free_poses >= o.calibrate_min_free);
+        let calibrate = o.self_calibrate && free_poses >= o.calibrate_min_free;
+        problem.intrinsics[0].constant = !calibrate;
+        problem.intrinsics[1].constant = !calibrate;
         let sopts = SolverOptions {
             max_iterations: o.ba_iterations,
             loss: Loss::Huber(o.huber_sigmas),
@@ -865,9 +897,14 @@ impl LocalBaVo {
             ..SolverOptions::default()
         };
         let summary = roverloc_ba::solve(&mut problem, &sopts).ok()?;
-        let k1 = problem.intrinsics[0].params[0];
-        if k1.is_finite() && k1.abs() < 0.5 {
-            self.k1 = k1;
+        if calibrate {
+            let p = [
+                problem.intrinsics[0].params.clone(),
+                problem.intrinsics[1].params.clone(),
+            ];
+            if p.iter().flatten().all(|v| v.is_finite() && v.abs() < 0.5) {
+                self.calib = p;
+            }
         }
         for (b, k) in block_kf.iter().enumerate() {
             if !problem.poses[b].constant {
@@ -882,7 +919,12 @@ impl LocalBaVo {
         for (ob, &(j, k, _)) in problem.observations.iter().zip(&obs_of) {
             let T = problem.T_cam_world(ob.camera);
             let q = T.transform_point(&problem.points[ob.point].p_world);
-            let e = roverloc_ba::CameraModel::project(&self.cam, &[k1], &q, None) - ob.pixel;
+            let (model, params) = if ob.camera % 2 == 0 {
+                (&self.cam, &self.calib[0])
+            } else {
+                (&self.cam_right, &self.calib[1])
+            };
+            let e = roverloc_ba::CameraModel::project(model, params, &q, None) - ob.pixel;
             if !(e.norm() <= o.outlier_px) {
                 bad[j][k] = true;
             }
@@ -911,7 +953,7 @@ impl LocalBaVo {
             final_cost: summary.final_cost,
             rejected,
             seconds: summary.time_s,
-            k1: self.k1,
+            calibration: self.calibration(),
         })
     }
 }
@@ -1179,30 +1221,52 @@ mod tests {
             fy: 690.0,
             cx: 600.0,
             cy: 180.0,
+            x_scale: false,
         };
         let p = Vector3::new(1.2, -0.7, 4.0);
-        for k1 in [0.0, -0.08] {
+        let cases = [
+            (cam, vec![0.0]),
+            (cam, vec![-0.08]),
+            (
+                Pinhole {
+                    x_scale: true,
+                    ..cam
+                },
+                vec![0.05, 0.003],
+            ),
+        ];
+        for (cam, params) in cases {
+            let n = params.len();
             let mut J = Matrix2x3::zeros();
-            let mut Jk = [0.0; 2];
-            let px = cam.project(&[k1], &p, Some((&mut J, &mut Jk)));
-            assert_eq!(px, cam.project(&[k1], &p, None));
+            let mut Jp = vec![0.0; 2 * n];
+            let px = cam.project(&params, &p, Some((&mut J, &mut Jp)));
+            assert_eq!(px, cam.project(&params, &p, None));
             for k in 0..3 {
                 let (mut a, mut b) = (p, p);
                 a[k] += 1e-6;
                 b[k] -= 1e-6;
-                let d = (cam.project(&[k1], &a, None) - cam.project(&[k1], &b, None)) / 2e-6;
+                let d = (cam.project(&params, &a, None) - cam.project(&params, &b, None)) / 2e-6;
                 assert!((d - J.column(k)).norm() < 1e-5, "column {k}");
             }
-            let d = (cam.project(&[k1 + 1e-7], &p, None) - cam.project(&[k1 - 1e-7], &p, None))
-                / 2e-7;
-            assert!((d - Vector2::new(Jk[0], Jk[1])).norm() < 1e-4, "k1 column");
+            for k in 0..n {
+                let (mut a, mut b) = (params.clone(), params.clone());
+                a[k] += 1e-7;
+                b[k] -= 1e-7;
+                let d = (cam.project(&a, &p, None) - cam.project(&b, &p, None)) / 2e-7;
+                let col = Vector2::new(Jp[2 * k], Jp[2 * k + 1]);
+                assert!((d - col).norm() < 1e-4, "parameter {k}");
+            }
             // Undistorting the projection gives the ideal pinhole pixel back.
-            let ideal = cam.project(&[0.0], &p, None);
-            let back = cam.undistort([px.x, px.y], k1);
+            let ideal = cam.project(&vec![0.0; n], &p, None);
+            let back = cam.undistort([px.x, px.y], &params);
             assert!((Vector2::new(back[0], back[1]) - ideal).norm() < 1e-6);
         }
         let (mut J, mut Jk) = (Matrix2x3::zeros(), [1.0; 2]);
-        let q = cam.project(&[0.0], &Vector3::new(0.0, 0.0, -1.0), Some((&mut J, &mut Jk)));
+        let q = cam.project(
+            &[0.0],
+            &Vector3::new(0.0, 0.0, -1.0),
+            Some((&mut J, &mut Jk)),
+        );
         assert!(q.x >= FAR_PX && J.iter().all(|v| *v == 0.0) && Jk == [0.0; 2]);
     }
 

@@ -101,9 +101,12 @@ pub struct VoArgs {
     /// Weight the PnP by each landmark's projected covariance as well (`--mode local-ba`).
     #[arg(long)]
     point_cov_pnp: bool,
-    /// Estimate a radial term of the rectified pair in the local BA (`--mode local-ba`).
+    /// Estimate a radial term of each rectified camera in the local BA (`--mode local-ba`).
     #[arg(long)]
     self_calibrate: bool,
+    /// With `--self-calibrate`, also the right camera's horizontal scale.
+    #[arg(long)]
+    calibrate_right_scale: bool,
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
@@ -154,6 +157,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
                 border_px: args.border,
                 point_covariance_in_pnp: args.point_cov_pnp,
                 self_calibrate: args.self_calibrate,
+                calibrate_right_scale: args.calibrate_right_scale,
                 ..LocalBaOptions::default()
             },
         )?)),
@@ -262,7 +266,7 @@ impl Method {
                         "free_poses": b.free_poses, "points": b.points,
                         "observations": b.observations, "iterations": b.iterations,
                         "initial_cost": b.initial_cost, "final_cost": b.final_cost,
-                        "rejected": b.rejected, "seconds": b.seconds, "k1": b.k1,
+                        "rejected": b.rejected, "seconds": b.seconds, "calibration": b.calibration,
                     })
                 });
                 let extra = LocalBaExtra {
