@@ -94,19 +94,31 @@ pub struct VoArgs {
     /// (`--mode local-ba`).
     #[arg(long, default_value_t = LocalBaOptions::default().kf_min_tracked_fraction)]
     kf_min_fraction: f64,
+    /// A new keyframe at the latest after this many metres (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().kf_max_distance_m)]
+    kf_max_distance: f64,
+    /// LM iterations of the local BA (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().ba_iterations)]
+    ba_iterations: usize,
+    /// At most this many landmarks in the local BA, the longest tracks first (0: all).
+    #[arg(long, default_value_t = LocalBaOptions::default().max_ba_points)]
+    max_ba_points: usize,
     /// No new landmarks within this many pixels of the left and right image borders
     /// (`--mode local-ba`).
     #[arg(long, default_value_t = LocalBaOptions::default().border_px)]
     border: f64,
     /// Weight the PnP by each landmark's projected covariance as well (`--mode local-ba`).
-    #[arg(long)]
+    #[arg(long, default_value_t = LocalBaOptions::default().point_covariance_in_pnp, action = clap::ArgAction::Set)]
     point_cov_pnp: bool,
     /// Estimate a radial term of each rectified camera in the local BA (`--mode local-ba`).
-    #[arg(long)]
+    #[arg(long, default_value_t = LocalBaOptions::default().self_calibrate, action = clap::ArgAction::Set)]
     self_calibrate: bool,
-    /// With `--self-calibrate`, also the right camera's horizontal scale.
-    #[arg(long)]
+    /// With `--self-calibrate true`, also the right camera's horizontal scale.
+    #[arg(long, default_value_t = LocalBaOptions::default().calibrate_right_scale, action = clap::ArgAction::Set)]
     calibrate_right_scale: bool,
+    /// Free the self-calibration in every N-th keyframe's BA only (`--mode local-ba`).
+    #[arg(long, default_value_t = LocalBaOptions::default().calibrate_every)]
+    calibrate_every: usize,
     /// Corners per frame.
     #[arg(long, default_value_t = 1000)]
     corners: usize,
@@ -153,11 +165,15 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
                 vo: vo_opts,
                 window: args.window,
                 kf_max_frames: args.kf_max_frames,
+                kf_max_distance_m: args.kf_max_distance,
+                ba_iterations: args.ba_iterations,
+                max_ba_points: args.max_ba_points,
                 kf_min_tracked_fraction: args.kf_min_fraction,
                 border_px: args.border,
                 point_covariance_in_pnp: args.point_cov_pnp,
                 self_calibrate: args.self_calibrate,
                 calibrate_right_scale: args.calibrate_right_scale,
+                calibrate_every: args.calibrate_every,
                 ..LocalBaOptions::default()
             },
         )?)),
