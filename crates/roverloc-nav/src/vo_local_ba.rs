@@ -424,7 +424,7 @@ impl LocalBaVo {
             Some(
                 "kf_max_distance_m, kf_max_angle_rad, huber_sigmas and outlier_px must be positive",
             )
-        } else if !(opts.border_px >= 0.0) {
+        } else if opts.border_px.is_nan() || opts.border_px < 0.0 {
             Some("border_px must be ≥ 0")
         } else if opts.kf_max_frames == 0 || opts.calibrate_every == 0 {
             Some("kf_max_frames and calibrate_every must be ≥ 1")
@@ -973,7 +973,7 @@ impl LocalBaVo {
                 (&self.cam_right, &self.calib[1])
             };
             let e = roverloc_ba::CameraModel::project(model, params, &q, None) - ob.pixel;
-            if !(e.norm() <= o.outlier_px) {
+            if e.norm().is_nan() || e.norm() > o.outlier_px {
                 bad[j][k] = true;
             }
         }

@@ -122,32 +122,41 @@ fn vo_on_the_first_kitti_frames_scored_by_eval() {
     let tmp = std::env::temp_dir().join(format!("roverloc-vo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).unwrap();
-    let est = tmp.join("est.txt");
-    let v = run_json(
-        bin()
-            .args(["vo", "--max-frames", "8", "--json", "--out"])
-            .arg(&est)
-            .arg(&dir),
-    );
-    assert_eq!(v["frames"], 8);
-    assert_eq!(v["lost"], 0);
-    let text = std::fs::read_to_string(&est).unwrap();
-    assert_eq!(text.lines().count(), 8);
-    // The ground truth of the same 8 frames, scored by `roverloc eval`.
+    // The ground truth of the first 8 frames, scored by `roverloc eval`.
     let gt_all = std::fs::read_to_string(dir.join("poses.txt")).unwrap();
     let gt = tmp.join("gt.txt");
     let first: Vec<&str> = gt_all.lines().take(8).collect();
     std::fs::write(&gt, first.join("\n") + "\n").unwrap();
-    let r = run_json(
-        bin()
-            .args(["eval", "--json", "--gt"])
-            .arg(&gt)
-            .arg("--est")
-            .arg(&est),
-    );
-    let ate = r["ate_se3"]["error_m"]["rmse"].as_f64().unwrap();
-    println!("ATE over 8 frames (~8 m): {ate} m");
-    // Measured: all 51 frames 0.20 m (1.5 % drift over 10–50 m); 8 frames a few cm.
-    assert!(ate < 0.1, "ATE {ate} m");
+    for mode in ["local-ba", "f2f"] {
+        let est = tmp.join(format!("est-{mode}.txt"));
+        let v = run_json(
+            bin()
+                .args(["vo", "--max-frames", "8", "--json", "--mode", mode, "--out"])
+                .arg(&est)
+                .arg(&dir),
+        );
+        assert_eq!(v["frames"], 8);
+        assert_eq!(v["lost"], 0);
+        assert_eq!(v["mode"], mode);
+        let keyframes = v["keyframes"].as_u64().unwrap();
+        assert!(
+            (mode == "f2f") == (keyframes == 0),
+            "{mode}: {keyframes} keyframes"
+        );
+        let text = std::fs::read_to_string(&est).unwrap();
+        assert_eq!(text.lines().count(), 8);
+        let r = run_json(
+            bin()
+                .args(["eval", "--json", "--gt"])
+                .arg(&gt)
+                .arg("--est")
+                .arg(&est),
+        );
+        let ate = r["ate_se3"]["error_m"]["rmse"].as_f64().unwrap();
+        println!("{mode}: ATE over 8 frames (~8 m): {ate} m");
+        // Measured on all 51 frames: local BA 0.035 m (0.79 % drift over 10–50 m), frame to
+        // frame 0.20 m (1.5 %); 8 frames a few cm.
+        assert!(ate < 0.1, "{mode}: ATE {ate} m");
+    }
     let _ = std::fs::remove_dir_all(&tmp);
 }

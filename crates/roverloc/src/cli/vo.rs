@@ -158,7 +158,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         ..VoOptions::default()
     };
     let mut vo = match args.mode {
-        ModeArg::F2f => Method::F2f(StereoVo::new(rig, vo_opts)?),
+        ModeArg::F2f => Method::F2f(Box::new(StereoVo::new(rig, vo_opts)?)),
         ModeArg::LocalBa => Method::LocalBa(Box::new(LocalBaVo::new(
             rig,
             LocalBaOptions {
@@ -263,7 +263,7 @@ struct LocalBaExtra {
 
 /// The VO running.
 enum Method {
-    F2f(StereoVo),
+    F2f(Box<StereoVo>),
     LocalBa(Box<LocalBaVo>),
 }
 
