@@ -179,10 +179,7 @@ mod tests {
         assert!((f.covariance[(0, 0)] - 0.005).abs() < 1e-12);
         // A 3 m jump is gated out; the state is kept.
         let before = f.state;
-        assert!(matches!(
-            f.update(&Pose2::new(3.0, 0.0, 0.0), &p0),
-            UpdateOutcome::Rejected(_)
-        ));
+        assert!(matches!(f.update(&Pose2::new(3.0, 0.0, 0.0), &p0), UpdateOutcome::Rejected(_)));
         assert_eq!(f.state, before);
         // Too many rejections in a row: reset onto the measurement.
         let far = Pose2::new(3.0, 0.0, 0.0);

@@ -29,11 +29,7 @@ pub mod simulate;
 pub fn wrap_angle(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
     let w = a - two_pi * ((a + std::f64::consts::PI) / two_pi).floor();
-    if w <= -std::f64::consts::PI {
-        w + two_pi
-    } else {
-        w
-    }
+    if w <= -std::f64::consts::PI { w + two_pi } else { w }
 }
 
 /// A planar rigid transform `T_a_b` as (x, y, θ): `p_a = R(θ) p_b + (x, y)`.

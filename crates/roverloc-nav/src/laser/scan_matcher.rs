@@ -199,10 +199,7 @@ mod tests {
     fn recovers_a_known_pose_from_an_offset_start() {
         let room = room();
         let truth = Pose2::new(2.0, 1.5, 0.3);
-        let map = map_from(
-            &room,
-            &[Pose2::new(1.8, 1.4, 0.2), Pose2::new(2.3, 1.6, 0.4)],
-        );
+        let map = map_from(&room, &[Pose2::new(1.8, 1.4, 0.2), Pose2::new(2.3, 1.6, 0.4)]);
         let pts: Vec<[f64; 2]> = ray_cast_scan(&room, &truth, 361, 30.0)
             .into_iter()
             .flatten()
@@ -251,19 +248,11 @@ mod tests {
         let start = Pose2::new(0.05, 0.13, 0.07);
         let r = match_scan(&map, &pts, start, &MatcherOptions::default()).unwrap();
         // Across the corridor and in heading: recovered; along it: not far from the start.
-        assert!(
-            (r.T_map_laser.y - truth.y).abs() < 0.01,
-            "{:?}",
-            r.T_map_laser
-        );
+        assert!((r.T_map_laser.y - truth.y).abs() < 0.01, "{:?}", r.T_map_laser);
         assert!((r.T_map_laser.theta - truth.theta).abs() < 0.01);
         // Along it only the wall ends seen at 8 m pull, weakly: the pose wanders (measured
         // 0.31 m) where a wheel-odometry prior would hold it (the EKF weighs by this covariance).
-        assert!(
-            (r.T_map_laser.x - start.x).abs() < 0.5,
-            "{:?}",
-            r.T_map_laser
-        );
+        assert!((r.T_map_laser.x - start.x).abs() < 0.5, "{:?}", r.T_map_laser);
         let c = r.covariance;
         assert!(c[(0, 0)] > 100.0 * c[(1, 1)], "{c}");
     }

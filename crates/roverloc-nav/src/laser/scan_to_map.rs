@@ -231,12 +231,7 @@ impl LaserOdometry {
         self.estimate(matched, outcome, update && matched)
     }
 
-    fn estimate(
-        &self,
-        matched: bool,
-        outcome: Option<UpdateOutcome>,
-        map_updated: bool,
-    ) -> ScanEstimate {
+    fn estimate(&self, matched: bool, outcome: Option<UpdateOutcome>, map_updated: bool) -> ScanEstimate {
         let T_map_laser = self.ekf.state;
         ScanEstimate {
             T_map_laser,
@@ -261,11 +256,7 @@ mod tests {
             .map(|r| r.unwrap_or(81.83))
             .collect();
         let inc = super::super::carmen::flaser_angle_increment(n);
-        let lp = LogPose {
-            x: odom.x,
-            y: odom.y,
-            theta: odom.theta,
-        };
+        let lp = LogPose { x: odom.x, y: odom.y, theta: odom.theta };
         LaserScan {
             timestamp: k as f64 * 0.1,
             ranges,
@@ -332,10 +323,7 @@ mod tests {
         blind.ranges.iter_mut().for_each(|r| *r = 81.83);
         let e = lo.process(&blind);
         assert!(!e.matched);
-        assert!(
-            (e.T_map_laser.x - 1.1).abs() < 1e-9,
-            "odometry prediction kept"
-        );
+        assert!((e.T_map_laser.x - 1.1).abs() < 1e-9, "odometry prediction kept");
         let mut empty = blind.clone();
         empty.ranges.clear();
         empty.ranges.push(f64::NAN);

@@ -24,10 +24,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use roverloc_image::GrayU8;
 use roverloc_image::io::write_png_u8;
-use roverloc_nav::laser::Pose2;
 use roverloc_nav::laser::carmen::{CarmenLog, read_carmen};
 use roverloc_nav::laser::relation_metric::{RelationError, evaluate, read_relations};
 use roverloc_nav::laser::scan_to_map::{LaserOdometry, LaserOdometryOptions, OdometryStats};
+use roverloc_nav::laser::Pose2;
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -117,11 +117,7 @@ pub fn thread_cpu_seconds() -> Option<f64> {
 
 /// Runs the odometry over the scans of `log` in file order.
 pub fn run_odometry(log: &CarmenLog, options: LaserOdometryOptions, max_scans: usize) -> LaserRun {
-    let n = if max_scans > 0 {
-        max_scans.min(log.scans.len())
-    } else {
-        log.scans.len()
-    };
+    let n = if max_scans > 0 { max_scans.min(log.scans.len()) } else { log.scans.len() };
     let mut odometry = LaserOdometry::new(options);
     let mut trajectory = Vec::with_capacity(n);
     let cpu0 = thread_cpu_seconds();
@@ -181,11 +177,7 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
     let t_read = Instant::now();
     let log = read_carmen(&args.carmen_log)?;
     let read_s = t_read.elapsed().as_secs_f64();
-    anyhow::ensure!(
-        !log.scans.is_empty(),
-        "{}: no laser scans (FLASER/ROBOTLASER1)",
-        args.carmen_log.display()
-    );
+    anyhow::ensure!(!log.scans.is_empty(), "{}: no laser scans (FLASER/ROBOTLASER1)", args.carmen_log.display());
     let relations = args
         .relations
         .as_ref()
@@ -211,30 +203,19 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         "--resolution must be > 0 and --levels in 1..=8"
     );
     if options.use_odometry && !log.has_odometry() {
-        tracing::warn!(
-            "{}: no odometry in the log; running without",
-            args.carmen_log.display()
-        );
+        tracing::warn!("{}: no odometry in the log; running without", args.carmen_log.display());
         options.use_odometry = false;
     }
     let run = run_odometry(&log, options.clone(), args.max_scans);
-    write_atomic(
-        &args.out,
-        trajectory_text(&run.trajectory, &args.carmen_log).as_bytes(),
-    )?;
-    let map_path = args
-        .map
-        .clone()
-        .unwrap_or_else(|| args.out.with_extension("map.png"));
+    write_atomic(&args.out, trajectory_text(&run.trajectory, &args.carmen_log).as_bytes())?;
+    let map_path = args.map.clone().unwrap_or_else(|| args.out.with_extension("map.png"));
     write_map_png(&run.odometry, &map_path)?;
     let scans = run.trajectory.len();
     let duration = {
         let (lo, hi) = run
             .trajectory
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (t, _)| {
-                (lo.min(*t), hi.max(*t))
-            });
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (t, _)| (lo.min(*t), hi.max(*t)));
         if scans > 1 { hi - lo } else { 0.0 }
     };
     let rtf = duration / run.cpu_s.max(1e-9);
