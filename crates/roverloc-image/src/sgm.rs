@@ -450,6 +450,9 @@ const WINDOW_RADIUS: usize = 2;
 /// coarse pass's quantisation and the detail it misses.
 const WINDOW_MARGIN_PX: isize = 4;
 
+/// Per-pixel search windows: the lowest disparity and the number of lanes of each pixel.
+type PixelWindows = (Vec<u16>, Vec<u16>);
+
 /// The per-pixel search windows (module docs, "Pixel windows"): `(lo, lanes)` of each
 /// full-resolution pixel from the smallest and largest disparity of the (hole-filled)
 /// half-resolution pass within [`WINDOW_RADIUS`] of it; the whole range where that
@@ -459,7 +462,7 @@ fn coarse_windows(
     left: &GrayF32,
     right: &GrayF32,
     opts: &SgmOptions,
-) -> Result<Option<(Vec<u16>, Vec<u16>)>, SgmError> {
+) -> Result<Option<PixelWindows>, SgmError> {
     let (w, h, nd) = (
         left.width() as usize,
         left.height() as usize,

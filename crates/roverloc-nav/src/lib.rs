@@ -53,13 +53,13 @@
 
 pub mod block_adjustment;
 pub mod camera_model;
+pub mod laser;
 pub mod pipeline;
 pub mod station_localization;
 pub mod station_products;
 pub mod station_ties;
 pub mod terrain;
 pub mod trajectory_eval;
-pub mod laser;
 pub mod trajectory_io;
 pub mod vo;
 

@@ -169,6 +169,8 @@ impl LaserScan {
                 let a = self.angle(k);
                 [r * a.cos(), r * a.sin()]
             })
+            // A beam angle that overflowed (absurd ROBOTLASER1 geometry) gives no point.
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
             .collect()
     }
 }
@@ -292,7 +294,10 @@ impl<'a> Fields<'a> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(format!("{}: field `{field}` = {v} is not finite", self.kind))
+            Err(format!(
+                "{}: field `{field}` = {v} is not finite",
+                self.kind
+            ))
         }
     }
 
@@ -324,7 +329,9 @@ impl<'a> Fields<'a> {
     }
 
     fn ranges(&mut self, n: usize) -> Result<Vec<f64>, String> {
-        (0..n).map(|k| self.any_f64(&format!("range[{k}]"))).collect()
+        (0..n)
+            .map(|k| self.any_f64(&format!("range[{k}]")))
+            .collect()
     }
 
     /// `ipc_timestamp ipc_hostname logger_timestamp`: returns the ipc stamp.
@@ -443,8 +450,22 @@ ROBOTLASER1 0 -1.5 3.0 1.0 50.0 0.01 0 3 1.5 inf 2.5 1 7.0 0.2 0.0 0.0 0.0 0.0 0
         assert_eq!(s.timestamp, 100.25);
         assert_eq!(&s.ranges[..3], &[1.0, 2.0, 81.83]);
         assert!(s.ranges[3].is_nan());
-        assert_eq!(s.laser_pose, LogPose { x: 0.1, y: 0.2, theta: 0.3 });
-        assert_eq!(s.odom_pose, LogPose { x: 0.4, y: 0.5, theta: 0.6 });
+        assert_eq!(
+            s.laser_pose,
+            LogPose {
+                x: 0.1,
+                y: 0.2,
+                theta: 0.3
+            }
+        );
+        assert_eq!(
+            s.odom_pose,
+            LogPose {
+                x: 0.4,
+                y: 0.5,
+                theta: 0.6
+            }
+        );
         // 4 beams: π/3 apart, centred on the laser x axis.
         let inc = std::f64::consts::PI / 3.0;
         assert!((s.angle_increment - inc).abs() < 1e-15);
@@ -488,14 +509,20 @@ ROBOTLASER1 0 -1.5 3.0 1.0 50.0 0.01 0 3 1.5 inf 2.5 1 7.0 0.2 0.0 0.0 0.0 0.0 0
     fn malformed_lines_name_line_and_field() {
         let e = error_of("# c\nFLASER 4 1 2 3\n");
         assert_eq!(e.line, 2);
-        assert!(e.message.contains("num_readings") && e.message.contains("truncated"), "{e}");
+        assert!(
+            e.message.contains("num_readings") && e.message.contains("truncated"),
+            "{e}"
+        );
         assert!(e.to_string().starts_with("test.clf:2: FLASER"), "{e}");
         let e = error_of("FLASER x 1 2\n");
         assert!(e.message.contains("`num_readings` = \"x\""), "{e}");
         let e = error_of("FLASER 2 1.0 abc 0 0 0 0 0 0 1 h 1\n");
         assert!(e.message.contains("range[1]"), "{e}");
         let e = error_of("FLASER 1 1.0 0 nan 0 0 0 0 1 h 1\n");
-        assert!(e.message.contains("`y`") && e.message.contains("not finite"), "{e}");
+        assert!(
+            e.message.contains("`y`") && e.message.contains("not finite"),
+            "{e}"
+        );
         let e = error_of("FLASER 1 1.0 0 0 0 0 0 0 inf h 1\n");
         assert!(e.message.contains("ipc_timestamp"), "{e}");
         let e = error_of("ODOM 1 2 3 4 5 6 7 h\n");
@@ -522,10 +549,75 @@ ROBOTLASER1 0 -1.5 3.0 1.0 50.0 0.01 0 3 1.5 inf 2.5 1 7.0 0.2 0.0 0.0 0.0 0.0 0
 
     #[test]
     fn empty_scan_and_all_max_range_give_no_points() {
-        let log = parse("FLASER 0 0 0 0 0 0 0 1.0 h 1.0\nFLASER 3 81.83 81.83 81.83 0 0 0 0 0 0 2.0 h 2.0\n")
-            .unwrap();
+        let log = parse(
+            "FLASER 0 0 0 0 0 0 0 1.0 h 1.0\nFLASER 3 81.83 81.83 81.83 0 0 0 0 0 0 2.0 h 2.0\n",
+        )
+        .unwrap();
         assert!(log.scans[0].points(0.1, 50.0).is_empty());
         assert!(log.scans[1].points(0.1, 50.0).is_empty());
+    }
+
+    /// Seeded mutations of the golden lines (truncations, tokens replaced by NaN, inf, huge or
+    /// garbage values, lines dropped or doubled): every one parses or fails with an error, and
+    /// whatever parses gives finite points (the in-tree companion of `fuzz/carmen_parser`).
+    #[test]
+    fn mutated_logs_parse_or_fail_cleanly() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let lines: Vec<&str> = GOLDEN.lines().collect();
+        let junk = [
+            "nan",
+            "inf",
+            "-inf",
+            "1e308",
+            "-1e308",
+            "-1",
+            "0",
+            "99999999999",
+            "x",
+            "",
+            "3.5e400",
+        ];
+        let (mut ok, mut err) = (0, 0);
+        for _ in 0..3000 {
+            let mut out = Vec::new();
+            for l in &lines {
+                if rng.random_bool(0.1) {
+                    continue;
+                }
+                let mut toks: Vec<String> = l.split(' ').map(str::to_owned).collect();
+                for _ in 0..rng.random_range(0..3) {
+                    let k = rng.random_range(0..toks.len());
+                    toks[k] = junk[rng.random_range(0..junk.len())].to_owned();
+                }
+                if rng.random_bool(0.2) {
+                    let keep = rng.random_range(0..=toks.len());
+                    toks.truncate(keep);
+                }
+                let line = toks.join(" ");
+                if rng.random_bool(0.1) {
+                    out.push(line.clone());
+                }
+                out.push(line);
+            }
+            match parse(&out.join("\n")) {
+                Ok(log) => {
+                    ok += 1;
+                    for s in &log.scans {
+                        assert!(
+                            s.points(0.1, 50.0)
+                                .iter()
+                                .all(|p| p[0].is_finite() && p[1].is_finite())
+                        );
+                    }
+                }
+                Err(e) => {
+                    err += 1;
+                    assert!(e.line >= 1 && !e.message.is_empty());
+                }
+            }
+        }
+        assert!(ok > 100 && err > 100, "ok {ok}, err {err}");
     }
 
     #[test]

@@ -72,6 +72,8 @@ pub enum UpdateOutcome {
     Rejected(f64),
     /// Accepted as a reset after too many rejections.
     Reset(f64),
+    /// Gated out, then accepted by the caller as a reset ([`PlanarEkf::reset_to`]).
+    Overruled(f64),
 }
 
 /// The filter.
@@ -124,6 +126,14 @@ impl PlanarEkf {
         self.state = self.state.compose(u);
     }
 
+    /// Re-initialises the filter on `z` with covariance `r` (a measurement the caller judged
+    /// right although the gate rejected it).
+    pub fn reset_to(&mut self, z: &Pose2, r: &Matrix3<f64>) {
+        self.state = *z;
+        self.covariance = *r;
+        self.consecutive_rejections = 0;
+    }
+
     /// Update with a measured pose `z` of covariance `r`.
     pub fn update(&mut self, z: &Pose2, r: &Matrix3<f64>) -> UpdateOutcome {
         let y = Vector3::new(
@@ -140,14 +150,13 @@ impl PlanarEkf {
             return UpdateOutcome::Rejected(f64::NAN);
         };
         let d2 = (y.transpose() * s_inv * y)[0];
-        if !(d2 <= self.options.gate) {
+        // NaN d² (a degenerate S) fails the gate too.
+        if d2.is_nan() || d2 > self.options.gate {
             self.consecutive_rejections += 1;
             if self.consecutive_rejections <= self.options.max_consecutive_rejections {
                 return UpdateOutcome::Rejected(d2);
             }
-            self.state = *z;
-            self.covariance = *r;
-            self.consecutive_rejections = 0;
+            self.reset_to(z, r);
             return UpdateOutcome::Reset(d2);
         }
         self.consecutive_rejections = 0;
@@ -179,7 +188,10 @@ mod tests {
         assert!((f.covariance[(0, 0)] - 0.005).abs() < 1e-12);
         // A 3 m jump is gated out; the state is kept.
         let before = f.state;
-        assert!(matches!(f.update(&Pose2::new(3.0, 0.0, 0.0), &p0), UpdateOutcome::Rejected(_)));
+        assert!(matches!(
+            f.update(&Pose2::new(3.0, 0.0, 0.0), &p0),
+            UpdateOutcome::Rejected(_)
+        ));
         assert_eq!(f.state, before);
         // Too many rejections in a row: reset onto the measurement.
         let far = Pose2::new(3.0, 0.0, 0.0);

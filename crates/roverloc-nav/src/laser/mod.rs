@@ -1,6 +1,7 @@
 //! 2D laser odometry on CARMEN logs: scan-to-map matching against a multi-resolution
 //! occupancy grid (hector mapping, Kohlbrecher et al. 2011; seed 004), fused with wheel
-//! odometry in an EKF, and the Kümmerle et al. 2009 relation metric to score it.
+//! odometry in an EKF, optional loop closure on a pose graph over submaps, and the Kümmerle
+//! et al. 2009 relation metric to score it.
 //!
 //! | module | holds | source |
 //! |---|---|---|
@@ -9,6 +10,8 @@
 //! | [`scan_matcher`] | Gauss–Newton scan-to-map matching coarse to fine, covariance from the Hessian | Kohlbrecher 2011 §IV-B |
 //! | [`ekf`] | planar EKF: odometry prediction, scan-match update, Mahalanobis gating | Thrun et al., *Probabilistic Robotics* ch. 3, 5 |
 //! | [`scan_to_map`] | the per-scan loop: prediction, matching, fusion, map updates | hector_mapping |
+//! | [`pose_graph`] | SE(2) pose-graph LM on a sparse Cholesky, Huber on loop edges | Grisetti et al. 2010 |
+//! | [`loop_closure`] | key scans, submaps, scan-to-submap constraints, graph optimisation | Hess et al. 2016 (Cartographer) |
 //! | [`relation_metric`] | the relation-based error of Kümmerle et al. 2009 (= `metric.py`) | Kümmerle 2009 |
 //! | [`simulate`] | rooms of wall segments and ray-cast scans (tests, benches) | — |
 //!
@@ -19,7 +22,9 @@
 
 pub mod carmen;
 pub mod ekf;
+pub mod loop_closure;
 pub mod occupancy_grid;
+pub mod pose_graph;
 pub mod relation_metric;
 pub mod scan_matcher;
 pub mod scan_to_map;
@@ -29,7 +34,11 @@ pub mod simulate;
 pub fn wrap_angle(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
     let w = a - two_pi * ((a + std::f64::consts::PI) / two_pi).floor();
-    if w <= -std::f64::consts::PI { w + two_pi } else { w }
+    if w <= -std::f64::consts::PI {
+        w + two_pi
+    } else {
+        w
+    }
 }
 
 /// A planar rigid transform `T_a_b` as (x, y, θ): `p_a = R(θ) p_b + (x, y)`.

@@ -225,14 +225,21 @@ impl OccupancyGrid {
         let s = self.cell_of(sensor);
         let (lo, hi) = finite.iter().fold((s, s), |(lo, hi), p| {
             let c = self.cell_of(*p);
-            ((lo.0.min(c.0), lo.1.min(c.1)), (hi.0.max(c.0), hi.1.max(c.1)))
+            (
+                (lo.0.min(c.0), lo.1.min(c.1)),
+                (hi.0.max(c.0), hi.1.max(c.1)),
+            )
         });
         let grown = self.ensure(lo, hi, opts.max_cells);
         // Cells after any growth (the origin may have moved); without growth, what fits.
         let (w, h) = (self.width as i64, self.height as i64);
         let inside = |c: &(i64, i64)| c.0 >= 0 && c.1 >= 0 && c.0 < w && c.1 < h;
         let s = self.cell_of(sensor);
-        let cells: Vec<(i64, i64)> = finite.iter().map(|p| self.cell_of(*p)).filter(inside).collect();
+        let cells: Vec<(i64, i64)> = finite
+            .iter()
+            .map(|p| self.cell_of(*p))
+            .filter(inside)
+            .collect();
         if !grown {
             self.ignored_points += finite.len() - cells.len();
         }
@@ -262,7 +269,10 @@ impl OccupancyGrid {
     /// marked by this scan.
     fn trace_free(&mut self, a: (i64, i64), b: (i64, i64), free_mark: u32, opts: &GridOptions) {
         let (dx, dy) = ((b.0 - a.0).abs(), -(b.1 - a.1).abs());
-        let (sx, sy) = (if a.0 < b.0 { 1 } else { -1 }, if a.1 < b.1 { 1 } else { -1 });
+        let (sx, sy) = (
+            if a.0 < b.0 { 1 } else { -1 },
+            if a.1 < b.1 { 1 } else { -1 },
+        );
         let (mut x, mut y) = a;
         let mut err = dx + dy;
         let w = self.width;
@@ -338,14 +348,24 @@ mod tests {
         let p = [0.47, 0.13];
         let (m, grad) = g.value_and_gradient(p);
         let h = 1e-6;
-        let fx = (g.value_and_gradient([p[0] + h, p[1]]).0 - g.value_and_gradient([p[0] - h, p[1]]).0) / (2.0 * h);
-        let fy = (g.value_and_gradient([p[0], p[1] + h]).0 - g.value_and_gradient([p[0], p[1] - h]).0) / (2.0 * h);
-        assert!((grad[0] - fx).abs() < 1e-6 && (grad[1] - fy).abs() < 1e-6, "{grad:?} vs {fx} {fy}");
+        let fx = (g.value_and_gradient([p[0] + h, p[1]]).0
+            - g.value_and_gradient([p[0] - h, p[1]]).0)
+            / (2.0 * h);
+        let fy = (g.value_and_gradient([p[0], p[1] + h]).0
+            - g.value_and_gradient([p[0], p[1] - h]).0)
+            / (2.0 * h);
+        assert!(
+            (grad[0] - fx).abs() < 1e-6 && (grad[1] - fy).abs() < 1e-6,
+            "{grad:?} vs {fx} {fy}"
+        );
         assert!(grad[0] > 1.0, "occupancy rises towards the wall: {grad:?}");
         assert!(m > 0.0 && m < 1.0);
         // At a cell centre the value is the cell's probability exactly.
         let c = g.cell_of([0.55, 0.05]);
-        let centre = [-1.0 + (c.0 as f64 + 0.5) * 0.1, -1.0 + (c.1 as f64 + 0.5) * 0.1];
+        let centre = [
+            -1.0 + (c.0 as f64 + 0.5) * 0.1,
+            -1.0 + (c.1 as f64 + 0.5) * 0.1,
+        ];
         assert!((g.value_and_gradient(centre).0 - g.probability(c.0, c.1) as f64).abs() < 1e-6);
         assert!(g.probability(c.0, c.1) > 0.99);
         // Free space between sensor and wall, unknown behind it.
@@ -366,7 +386,10 @@ mod tests {
         let c = g.cell_of([1.05, 0.05]);
         assert!((g.log_odds(c.0, c.1) - opts.l_occ).abs() < 1e-6);
         let f = g.cell_of([0.55, 0.05]);
-        assert!((g.log_odds(f.0, f.1) - opts.l_free).abs() < 1e-6, "freed once");
+        assert!(
+            (g.log_odds(f.0, f.1) - opts.l_free).abs() < 1e-6,
+            "freed once"
+        );
         // Clamping.
         for _ in 0..100 {
             g.update([0.05, 0.05], &[[1.05, 0.05]], &opts);
@@ -396,7 +419,11 @@ mod tests {
             max_cells: 200 * 200,
             ..GridOptions::default()
         };
-        g.update([0.55, 0.55], &[[1e6, 0.0], [f64::INFINITY, 0.0], [0.95, 0.55]], &small);
+        g.update(
+            [0.55, 0.55],
+            &[[1e6, 0.0], [f64::INFINITY, 0.0], [0.95, 0.55]],
+            &small,
+        );
         assert_eq!(g.ignored_points, 1);
         let multi = MultiResolutionGrid::new(opts, [0.0, 0.0]);
         assert_eq!(multi.levels.len(), 3);

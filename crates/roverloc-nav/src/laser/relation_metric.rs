@@ -86,7 +86,13 @@ pub fn parse_relations(text: &str, label: &str) -> Result<Vec<Relation>, MetricE
             f[i].parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| err(format!("column {} = {:?} is not a finite number", i + 1, f[i])))
+                .ok_or_else(|| {
+                    err(format!(
+                        "column {} = {:?} is not a finite number",
+                        i + 1,
+                        f[i]
+                    ))
+                })
         };
         out.push(Relation {
             t_i: num(0)?,
@@ -158,7 +164,11 @@ pub fn evaluate(
         let k = traj.partition_point(|p| p.0 < t);
         let lo = k.saturating_sub(1);
         let hi = k.min(traj.len() - 1);
-        let pick = if (traj[lo].0 - t).abs() <= (traj[hi].0 - t).abs() { lo } else { hi };
+        let pick = if (traj[lo].0 - t).abs() <= (traj[hi].0 - t).abs() {
+            lo
+        } else {
+            hi
+        };
         ((traj[pick].0 - t).abs() <= tol_s).then_some(&traj[pick].1)
     };
     let (mut et, mut er) = (Vec::new(), Vec::new());
@@ -179,7 +189,11 @@ pub fn evaluate(
     Ok(RelationError {
         relations: relations.len(),
         matched: et.len(),
-        coverage: if relations.is_empty() { 0.0 } else { et.len() as f64 / relations.len() as f64 },
+        coverage: if relations.is_empty() {
+            0.0
+        } else {
+            et.len() as f64 / relations.len() as f64
+        },
         trans_abs_mean: tm,
         trans_abs_std: ts,
         trans_sq_mean: tsm,
@@ -218,11 +232,18 @@ mod tests {
         let mut bad = traj.clone();
         let p = bad[20].1;
         bad[20].1 = p.compose(&Pose2::new(0.2, 0.0, 2f64.to_radians()));
-        let one = [Relation { t_i: traj[19].0, t_j: traj[20].0, delta: traj[19].1.between(&traj[20].1) }];
+        let one = [Relation {
+            t_i: traj[19].0,
+            t_j: traj[20].0,
+            delta: traj[19].1.between(&traj[20].1),
+        }];
         let e = evaluate(&bad, &one, 1e-4).unwrap();
         assert!((e.trans_abs_mean - 0.2).abs() < 1e-9 && (e.rot_abs_mean_deg - 2.0).abs() < 1e-9);
         // Out of tolerance: unmatched.
-        let far = [Relation { t_i: traj[0].0 + 5e-3, ..one[0] }];
+        let far = [Relation {
+            t_i: traj[0].0 + 5e-3,
+            ..one[0]
+        }];
         assert_eq!(evaluate(&traj, &far, 1e-4).unwrap().matched, 0);
         assert!(evaluate(&[], &one, 1e-4).is_err());
         assert!(evaluate(&[traj[0], traj[0]], &one, 1e-4).is_err());

@@ -16,6 +16,10 @@
 //! run from the coarsest level to the finest (hector's code: 1 + 3 steps per coarse level,
 //! 1 + 5 on the finest), the angular step clamped to 0.2 rad, a small Levenberg damping on H
 //! so that a degenerate scan (a corridor) does not step far along its unconstrained direction.
+//! A weak prior `|ξ − ξ₀|²` on the start ξ₀ (σ 0.5 m, 0.5 rad: thousands of times weaker than
+//! what a scan of walls gives) is added to every step's normal equations, so that a direction
+//! the scan does not constrain (a corridor's axis) stays where it started instead of sliding
+//! along the weak gradients of a rasterised wall (measured 8 m in the corridor test without).
 //! The result carries the finest-level Hessian H (information, 1/m² and 1/rad²) and a
 //! covariance `σ̂² H⁻¹` with `σ̂² = Σ r_i² / (n − 3)`, floored (the map value residuals are
 //! not Gaussian; the EKF treats this as a scale, see [`super::ekf`]).
@@ -47,6 +51,11 @@ pub struct MatcherOptions {
     pub min_points: usize,
     /// Floor of the residual variance σ̂² of the covariance.
     pub min_residual_variance: f64,
+    /// σ of a weak prior holding the pose to the start, m (along a corridor, where the scan
+    /// says nothing, it keeps the pose from sliding; ∞: none).
+    pub prior_sigma_m: f64,
+    /// σ of the prior on the heading, rad.
+    pub prior_sigma_rad: f64,
 }
 
 impl Default for MatcherOptions {
@@ -58,6 +67,8 @@ impl Default for MatcherOptions {
             damping: 1e-6,
             min_points: 10,
             min_residual_variance: 1e-3,
+            prior_sigma_m: 0.5,
+            prior_sigma_rad: 0.5,
         }
     }
 }
@@ -136,6 +147,8 @@ pub fn match_scan(
         return None;
     }
     let mut xi = T_map_laser_init;
+    let (wm, wr) = (opts.prior_sigma_m.powi(-2), opts.prior_sigma_rad.powi(-2));
+    let prior = [wm, wm, wr];
     for (k, grid) in map.levels.iter().enumerate().rev() {
         let iterations = if k == 0 {
             opts.fine_iterations
@@ -143,7 +156,16 @@ pub fn match_scan(
             opts.coarse_iterations
         };
         for _ in 0..iterations {
-            let (h, g, _) = normal_equations(grid, points_laser, &xi);
+            let (mut h, mut g, _) = normal_equations(grid, points_laser, &xi);
+            let pull = [
+                T_map_laser_init.x - xi.x,
+                T_map_laser_init.y - xi.y,
+                super::wrap_angle(T_map_laser_init.theta - xi.theta),
+            ];
+            for (k, w) in prior.iter().enumerate() {
+                h[(k, k)] += w;
+                g[k] += w * pull[k];
+            }
             if !step(&h, &g, &mut xi, opts) {
                 break;
             }
@@ -161,15 +183,28 @@ pub fn match_scan(
         T_map_laser: xi,
         hessian: h,
         covariance,
-        mean_residual: {
-            let s: f64 = points_laser
-                .iter()
-                .map(|p| 1.0 - map.levels[0].value_and_gradient(xi.transform(*p)).0)
-                .sum();
-            s / n as f64
-        },
+        mean_residual: mean_residual(map, points_laser, &xi),
         points: n,
     })
+}
+
+/// Mean of `1 − M` on the finest level over `points_laser` placed at `T_map_laser`: how well
+/// a pose fits the map (0: every endpoint on an occupied cell; 1: none near one; NaN for no
+/// points).
+pub fn mean_residual(
+    map: &MultiResolutionGrid,
+    points_laser: &[[f64; 2]],
+    T_map_laser: &Pose2,
+) -> f64 {
+    let s: f64 = points_laser
+        .iter()
+        .map(|p| {
+            1.0 - map.levels[0]
+                .value_and_gradient(T_map_laser.transform(*p))
+                .0
+        })
+        .sum();
+    s / points_laser.len() as f64
 }
 
 #[cfg(test)]
@@ -199,7 +234,10 @@ mod tests {
     fn recovers_a_known_pose_from_an_offset_start() {
         let room = room();
         let truth = Pose2::new(2.0, 1.5, 0.3);
-        let map = map_from(&room, &[Pose2::new(1.8, 1.4, 0.2), Pose2::new(2.3, 1.6, 0.4)]);
+        let map = map_from(
+            &room,
+            &[Pose2::new(1.8, 1.4, 0.2), Pose2::new(2.3, 1.6, 0.4)],
+        );
         let pts: Vec<[f64; 2]> = ray_cast_scan(&room, &truth, 361, 30.0)
             .into_iter()
             .flatten()
@@ -240,7 +278,12 @@ mod tests {
         // Two long parallel walls (y = ±1): x along the corridor is unobservable.
         let room = Room::corridor(40.0, 2.03);
         let truth = Pose2::new(0.0, 0.1, 0.05);
-        let map = map_from(&room, &[truth]);
+        // The walls mapped from x = −10 … 10 m, the scan sees them out to 8 m: its endpoints
+        // all lie on straight, mapped wall.
+        let mapped: Vec<Pose2> = (-5..=5)
+            .map(|k| Pose2::new(2.0 * k as f64, 0.1, 0.0))
+            .collect();
+        let map = map_from(&room, &mapped);
         let pts: Vec<[f64; 2]> = ray_cast_scan(&room, &truth, 181, 8.0)
             .into_iter()
             .flatten()
@@ -248,12 +291,21 @@ mod tests {
         let start = Pose2::new(0.05, 0.13, 0.07);
         let r = match_scan(&map, &pts, start, &MatcherOptions::default()).unwrap();
         // Across the corridor and in heading: recovered; along it: not far from the start.
-        assert!((r.T_map_laser.y - truth.y).abs() < 0.01, "{:?}", r.T_map_laser);
+        assert!(
+            (r.T_map_laser.y - truth.y).abs() < 0.01,
+            "{:?}",
+            r.T_map_laser
+        );
         assert!((r.T_map_laser.theta - truth.theta).abs() < 0.01);
-        // Along it only the wall ends seen at 8 m pull, weakly: the pose wanders (measured
-        // 0.31 m) where a wheel-odometry prior would hold it (the EKF weighs by this covariance).
-        assert!((r.T_map_laser.x - start.x).abs() < 0.5, "{:?}", r.T_map_laser);
+        // Along it nothing pulls: the pose stays near the start, where a wheel-odometry prior
+        // would hold it (the EKF weighs by this covariance).
+        assert!(
+            (r.T_map_laser.x - start.x).abs() < 0.5,
+            "{:?}",
+            r.T_map_laser
+        );
         let c = r.covariance;
-        assert!(c[(0, 0)] > 100.0 * c[(1, 1)], "{c}");
+        // The rasterised walls still give x a little information (σ_x ≈ 6 σ_y measured).
+        assert!(c[(0, 0)] > 10.0 * c[(1, 1)], "{c}");
     }
 }

@@ -87,7 +87,12 @@ impl Room {
 }
 
 /// Beam ranges of an `n`-beam scan from `T_map_laser` (`None`: no wall within `max_range`).
-pub fn ray_cast_ranges(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f64) -> Vec<Option<f64>> {
+pub fn ray_cast_ranges(
+    room: &Room,
+    T_map_laser: &Pose2,
+    n: usize,
+    max_range: f64,
+) -> Vec<Option<f64>> {
     let inc = flaser_angle_increment(n);
     let start = -0.5 * n.saturating_sub(1) as f64 * inc;
     (0..n)
@@ -100,7 +105,12 @@ pub fn ray_cast_ranges(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f6
 }
 
 /// The endpoints `p_laser` of an `n`-beam scan from `T_map_laser` (`None`: no return).
-pub fn ray_cast_scan(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f64) -> Vec<Option<[f64; 2]>> {
+pub fn ray_cast_scan(
+    room: &Room,
+    T_map_laser: &Pose2,
+    n: usize,
+    max_range: f64,
+) -> Vec<Option<[f64; 2]>> {
     let inc = flaser_angle_increment(n);
     let start = -0.5 * n.saturating_sub(1) as f64 * inc;
     ray_cast_ranges(room, T_map_laser, n, max_range)
@@ -125,8 +135,19 @@ mod tests {
         assert!((r[90].unwrap() - 3.0).abs() < 1e-12, "straight ahead");
         assert!((r[0].unwrap() - 1.0).abs() < 1e-12, "rightmost beam: −90°");
         assert!((r[180].unwrap() - 1.0).abs() < 1e-12);
-        let pts = ray_cast_scan(&room, &Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), 181, 30.0);
-        assert!((pts[90].unwrap()[0] - 1.0).abs() < 1e-12, "in the laser frame");
-        assert!(ray_cast_ranges(&room, &p, 181, 2.0)[90].is_none(), "beyond max range");
+        let pts = ray_cast_scan(
+            &room,
+            &Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+            181,
+            30.0,
+        );
+        assert!(
+            (pts[90].unwrap()[0] - 1.0).abs() < 1e-12,
+            "in the laser frame"
+        );
+        assert!(
+            ray_cast_ranges(&room, &p, 181, 2.0)[90].is_none(),
+            "beyond max range"
+        );
     }
 }

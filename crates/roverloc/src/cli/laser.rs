@@ -24,10 +24,14 @@ use anyhow::{Context, Result};
 use clap::Args;
 use roverloc_image::GrayU8;
 use roverloc_image::io::write_png_u8;
+use roverloc_nav::laser::Pose2;
 use roverloc_nav::laser::carmen::{CarmenLog, read_carmen};
+use roverloc_nav::laser::loop_closure::{
+    LoopClosureOptions, LoopClosureResult, close_loops, map_from_scans,
+};
+use roverloc_nav::laser::occupancy_grid::MultiResolutionGrid;
 use roverloc_nav::laser::relation_metric::{RelationError, evaluate, read_relations};
 use roverloc_nav::laser::scan_to_map::{LaserOdometry, LaserOdometryOptions, OdometryStats};
-use roverloc_nav::laser::Pose2;
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -78,12 +82,46 @@ pub struct LaserArgs {
     /// Also match from the last pose (and the constant-velocity guess) and keep the best.
     #[arg(long)]
     multiple_starts: bool,
+    /// A gated-out match is still taken when its mean map residual beats the prediction's by
+    /// more than this (residuals lie in [0, 1]: 1 or more never overrules the gate).
+    #[arg(long, default_value_t = LaserOdometryOptions::default().fit_margin)]
+    fit_margin: f64,
+    /// Turned match starts: the prediction turned by these angles, rad (comma-separated;
+    /// tried when the fit is much worse than usual, see --retry-residual-ratio).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true,
+          default_values_t = LaserOdometryOptions::default().rotation_starts)]
+    rotation_starts: Vec<f64>,
+    /// Turned starts are tried when the best fit's residual exceeds this multiple of the typical one.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().retry_residual_ratio)]
+    retry_residual_ratio: f64,
+    /// A turned start wins only when its residual is lower by more than this.
+    #[arg(long, default_value_t = LaserOdometryOptions::default().retry_margin)]
+    retry_margin: f64,
+    /// σ of the matcher's weak prior on its start, m (inf: none).
+    #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.prior_sigma_m)]
+    prior_sigma_m: f64,
+    /// σ of the matcher's weak prior on its start heading, rad (inf: none).
+    #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.prior_sigma_rad)]
+    prior_sigma_rad: f64,
     /// Gauss–Newton steps per coarse level.
     #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.coarse_iterations)]
     coarse_iterations: usize,
     /// Gauss–Newton steps on the finest level.
     #[arg(long, default_value_t = LaserOdometryOptions::default().matcher.fine_iterations)]
     fine_iterations: usize,
+    /// Close loops: a pose graph over submaps with scan-to-submap constraints, optimised
+    /// after the odometry (the map PNG is then drawn at the corrected poses).
+    #[arg(long)]
+    loop_closure: bool,
+    /// Loop closure: submaps with a node within this distance are candidates, m.
+    #[arg(long, default_value_t = LoopClosureOptions::default().search_radius)]
+    lc_search_radius: f64,
+    /// Loop closure: largest mean map residual of an accepted scan-to-submap match.
+    #[arg(long, default_value_t = LoopClosureOptions::default().max_mean_residual)]
+    lc_max_residual: f64,
+    /// Loop closure: nodes per submap.
+    #[arg(long, default_value_t = LoopClosureOptions::default().submap_nodes)]
+    lc_submap_nodes: usize,
     /// Only the first N scans (0: all).
     #[arg(long, default_value_t = 0)]
     max_scans: usize,
@@ -106,6 +144,10 @@ pub struct LaserRun {
     pub wall_s: f64,
     /// The odometry (its map).
     pub odometry: LaserOdometry,
+    /// `T_map_laser` per scan (after loop closure when it ran).
+    pub laser_poses: Vec<Pose2>,
+    /// The loop closure's result, when it ran.
+    pub loop_closure: Option<LoopClosureResult>,
 }
 
 /// CPU time of this thread, s (Linux `/proc/thread-self/schedstat`, ns resolution).
@@ -115,19 +157,40 @@ pub fn thread_cpu_seconds() -> Option<f64> {
     Some(ns * 1e-9)
 }
 
-/// Runs the odometry over the scans of `log` in file order.
-pub fn run_odometry(log: &CarmenLog, options: LaserOdometryOptions, max_scans: usize) -> LaserRun {
-    let n = if max_scans > 0 { max_scans.min(log.scans.len()) } else { log.scans.len() };
+/// Runs the odometry over the scans of `log` in file order, then the loop closure when
+/// `loop_closure` is given (its time counted in `cpu_s`).
+pub fn run_odometry(
+    log: &CarmenLog,
+    options: LaserOdometryOptions,
+    loop_closure: Option<&LoopClosureOptions>,
+    max_scans: usize,
+) -> LaserRun {
+    let n = if max_scans > 0 {
+        max_scans.min(log.scans.len())
+    } else {
+        log.scans.len()
+    };
+    let (min_range, max_range) = (options.min_range, options.max_range);
     let mut odometry = LaserOdometry::new(options);
-    let mut trajectory = Vec::with_capacity(n);
+    let mut laser_poses = Vec::with_capacity(n);
     let cpu0 = thread_cpu_seconds();
     let t0 = Instant::now();
     for scan in &log.scans[..n] {
-        let e = odometry.process(scan);
-        trajectory.push((scan.timestamp, e.T_map_robot));
+        laser_poses.push(odometry.process(scan).T_map_laser);
+    }
+    let loop_closure =
+        loop_closure.map(|o| close_loops(&log.scans[..n], &laser_poses, min_range, max_range, o));
+    if let Some(lc) = &loop_closure {
+        laser_poses.clone_from(&lc.poses);
     }
     let wall_s = t0.elapsed().as_secs_f64();
     let cpu = cpu0.and_then(|a| thread_cpu_seconds().map(|b| b - a));
+    let mount_inv = odometry.mount().inverse();
+    let trajectory = log.scans[..n]
+        .iter()
+        .zip(&laser_poses)
+        .map(|(s, p)| (s.timestamp, p.compose(&mount_inv)))
+        .collect();
     LaserRun {
         trajectory,
         stats: odometry.stats.clone(),
@@ -135,6 +198,8 @@ pub fn run_odometry(log: &CarmenLog, options: LaserOdometryOptions, max_scans: u
         cpu_time: cpu.is_some(),
         wall_s,
         odometry,
+        laser_poses,
+        loop_closure,
     }
 }
 
@@ -150,11 +215,9 @@ pub fn trajectory_text(trajectory: &[(f64, Pose2)], source: &Path) -> String {
     s
 }
 
-/// Writes the finest map level as an 8-bit PNG (north = +y up).
-pub fn write_map_png(odometry: &LaserOdometry, path: &Path) -> Result<()> {
-    let Some(map) = odometry.map() else {
-        return Ok(());
-    };
+/// Writes the finest level of `map` as an 8-bit PNG (north = +y up; white free, black
+/// occupied, grey unknown).
+pub fn write_map_png(map: &MultiResolutionGrid, path: &Path) -> Result<()> {
     let g = &map.levels[0];
     let (w, h) = g.size();
     let img = GrayU8::from_fn(w as u32, h as u32, |x, y| {
@@ -177,7 +240,11 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
     let t_read = Instant::now();
     let log = read_carmen(&args.carmen_log)?;
     let read_s = t_read.elapsed().as_secs_f64();
-    anyhow::ensure!(!log.scans.is_empty(), "{}: no laser scans (FLASER/ROBOTLASER1)", args.carmen_log.display());
+    anyhow::ensure!(
+        !log.scans.is_empty(),
+        "{}: no laser scans (FLASER/ROBOTLASER1)",
+        args.carmen_log.display()
+    );
     let relations = args
         .relations
         .as_ref()
@@ -190,12 +257,18 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         max_range: args.max_range,
         constant_velocity: !args.no_constant_velocity,
         multiple_starts: args.multiple_starts,
+        fit_margin: args.fit_margin,
+        rotation_starts: args.rotation_starts.clone(),
+        retry_residual_ratio: args.retry_residual_ratio,
+        retry_margin: args.retry_margin,
         match_covariance_scale: args.match_covariance_scale,
         ..LaserOdometryOptions::default()
     };
     options.ekf.gate = args.gate;
     options.matcher.coarse_iterations = args.coarse_iterations;
     options.matcher.fine_iterations = args.fine_iterations;
+    options.matcher.prior_sigma_m = args.prior_sigma_m;
+    options.matcher.prior_sigma_rad = args.prior_sigma_rad;
     options.grid.resolution = args.resolution;
     options.grid.levels = args.levels;
     anyhow::ensure!(
@@ -203,19 +276,50 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
         "--resolution must be > 0 and --levels in 1..=8"
     );
     if options.use_odometry && !log.has_odometry() {
-        tracing::warn!("{}: no odometry in the log; running without", args.carmen_log.display());
+        tracing::warn!(
+            "{}: no odometry in the log; running without",
+            args.carmen_log.display()
+        );
         options.use_odometry = false;
     }
-    let run = run_odometry(&log, options.clone(), args.max_scans);
-    write_atomic(&args.out, trajectory_text(&run.trajectory, &args.carmen_log).as_bytes())?;
-    let map_path = args.map.clone().unwrap_or_else(|| args.out.with_extension("map.png"));
-    write_map_png(&run.odometry, &map_path)?;
+    let lc_options = args.loop_closure.then(|| LoopClosureOptions {
+        search_radius: args.lc_search_radius,
+        max_mean_residual: args.lc_max_residual,
+        submap_nodes: args.lc_submap_nodes.max(1),
+        grid: options.grid.clone(),
+        ..LoopClosureOptions::default()
+    });
+    let run = run_odometry(&log, options.clone(), lc_options.as_ref(), args.max_scans);
+    let map_path = args
+        .map
+        .clone()
+        .unwrap_or_else(|| args.out.with_extension("map.png"));
+    let corrected_map = run.loop_closure.as_ref().map(|lc| {
+        let n = run.laser_poses.len();
+        map_from_scans(
+            &log.scans[..n],
+            &run.laser_poses,
+            &lc.keys,
+            &options.grid,
+            options.min_range,
+            options.max_range,
+        )
+    });
+    if let Some(map) = corrected_map.as_ref().or(run.odometry.map()) {
+        write_map_png(map, &map_path)?;
+    }
+    write_atomic(
+        &args.out,
+        trajectory_text(&run.trajectory, &args.carmen_log).as_bytes(),
+    )?;
     let scans = run.trajectory.len();
     let duration = {
         let (lo, hi) = run
             .trajectory
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (t, _)| (lo.min(*t), hi.max(*t)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (t, _)| {
+                (lo.min(*t), hi.max(*t))
+            });
         if scans > 1 { hi - lo } else { 0.0 }
     };
     let rtf = duration / run.cpu_s.max(1e-9);
@@ -241,6 +345,7 @@ pub fn run(args: &LaserArgs) -> Result<ExitCode> {
             "resolution": options.grid.resolution,
             "levels": options.grid.levels,
             "metric": metric.as_ref().map(metric_json),
+            "loop_closure": run.loop_closure.as_ref().map(|lc| &lc.stats),
         });
         outln!("{summary}");
     } else {
