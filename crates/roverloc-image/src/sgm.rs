@@ -20,9 +20,13 @@
 //!    the path, `P2 = max(P1 + 1, P2₀ · γ / (γ + |I(p) − I(p−r)|))` (Hirschmüller's
 //!    `P2 = P2₀/|ΔI|`, bounded), so depth edges that coincide with intensity edges cost
 //!    less. The four paths that run downwards (and the four that run upwards) are computed
-//!    in one sweep over the rows, keeping only the previous row of each path: `i16` path
-//!    costs and `u16` sums, whole 16-lane vectors (the innermost loop auto-vectorises).
-//!    The two sweeps run in parallel (rayon) when more than one thread is available.
+//!    in one sweep over the rows, keeping only the previous row of each path; per pixel the
+//!    four path updates and the addition to the sum are fused into one pass over its lanes
+//!    (`i16` path costs and `u16` sums, whole 16-lane vectors, auto-vectorised inside
+//!    `pulp`'s AVX2/AVX-512 dispatch). Path slots are indexed by absolute disparity, with
+//!    sentinels outside a pixel's window (see "Pixel windows"), so a path can arrive from a
+//!    neighbour that searched other disparities. The two sweeps run in parallel (rayon)
+//!    when more than one thread is available.
 //! 3. Winner-take-all over the disparities the right image can hold (`d ≤ x`), with a
 //!    uniqueness test (the best sum must beat every sum farther than 1 px from it by the
 //!    `uniqueness` fraction), sub-pixel refinement by a parabola through the three sums
@@ -45,6 +49,22 @@
 //! with the same DEM errors. A near object that the coarse pass misses altogether (thin,
 //! or lost to its uniqueness and left–right tests in every coarse row around it) is cut
 //! off; on benchmark scenes whose rows span the whole range it gains nothing.
+//!
+//! Pixel windows ([`SgmOptions::coarse_windows`], off by default; the idea of tSGM,
+//! Rothermel et al. 2012): the half-resolution pass, this time with hole filling, gives every
+//! full-resolution pixel its own window of disparities: the smallest and largest coarse
+//! disparity within 2 coarse pixels of it (a separable min/max filter), doubled, widened by
+//! 4 px on each side, rounded up to whole 16-lane vectors (the padding shared on both sides)
+//! and starting at most at `x`; the whole range where that neighbourhood has no disparity.
+//! Census costs, path costs and sums are stored at each pixel's own offset; a path step reads
+//! the previous pixel's slots for the disparities it searched and the sentinel for the
+//! others. A winner that lies on an edge of a window that was cut (not at 0 or at the range's
+//! end) may be the slope of a minimum outside it and is reported [`PixelStatus::Ambiguous`].
+//! On the Middlebury/KITTI dev pairs it searches 15 % of the full volume (teddyH), halves the
+//! aggregation (228 → 105 ms on one thread) but adds a 76 ms coarse pass, for 0.95× the
+//! total over the 9 pairs at the same bad-2 (5.60 vs 5.46 %) — and is slower than the full
+//! pass on small ranges (16–32 disparities), where the per-pixel bookkeeping dominates. The
+//! same failure mode as row limits: what the coarse pass misses entirely is cut off.
 //!
 //! Standard deviation: near its minimum the aggregated cost is modelled as a negative
 //! log-likelihood `S(d) ≈ S(d̂) + (d − d̂)² / (2 λ σ²)`, so `σ = sqrt(λ / a)` with `a` the
@@ -1587,6 +1607,68 @@ mod tests {
         let flat = GrayF32::filled(w, h, 0.5).unwrap();
         assert!(matches!(
             sgm(&flat, &r, &lim_opts),
+            Err(SgmError::Textureless { which: "left" })
+        ));
+    }
+
+    #[test]
+    fn coarse_windows_shrink_the_search_and_keep_the_map() {
+        // The disparity grows from 8 px on the left to 40 px on the right of a 96-px search.
+        let (w, h) = (160u32, 80u32);
+        let d = |x: f64, _: f64| 8.0 + 32.0 * x / 159.0;
+        let (l, r) = pair(w, h, 13, d);
+        let full = sgm(&l, &r, &opts(96)).unwrap();
+        let win_opts = SgmOptions {
+            coarse_windows: true,
+            ..opts(96)
+        };
+        let (lo, lanes) = coarse_windows(&l, &r, &win_opts).unwrap().unwrap();
+        assert_eq!(
+            (lo.len(), lanes.len()),
+            ((w * h) as usize, (w * h) as usize)
+        );
+        let mut narrow = 0;
+        for y in 8..h as usize - 8 {
+            for x in 48..w as usize - 8 {
+                let i = y * w as usize + x;
+                let (a, n) = (f64::from(lo[i]), f64::from(lanes[i]));
+                // The window holds the true disparity and is whole vectors, starting ≤ x.
+                let t = d(x as f64, y as f64);
+                assert!(a <= t && t < a + n, "({x}, {y}): [{a}, {}) vs {t}", a + n);
+                assert!(lanes[i] % 16 == 0 && lo[i] as usize <= x);
+                narrow += usize::from(lanes[i] <= 32);
+            }
+        }
+        assert!(narrow > 0, "some windows are narrow");
+        let run = |t: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+                .install(|| sgm(&l, &r, &win_opts).unwrap())
+        };
+        let (a, b) = (run(1), run(2));
+        let bits = |m: &DisparityMap| -> Vec<u32> {
+            m.disparity.data().iter().map(|v| v.to_bits()).collect()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(a.status, b.status);
+        assert!(a.searched_fraction < 0.6, "{}", a.searched_fraction);
+        let (mut n, mut agree, mut good) = (0, 0, 0);
+        for y in 4..h as usize - 4 {
+            for x in 48..w as usize - 4 {
+                let i = y * w as usize + x;
+                let (p, q) = (a.disparity.data()[i], full.disparity.data()[i]);
+                n += 1;
+                agree += usize::from((p - q).abs() < 0.25);
+                good += usize::from((f64::from(p) - d(x as f64, y as f64)).abs() < 0.5);
+            }
+        }
+        assert!(agree * 100 > n * 98, "agree {agree} of {n}");
+        assert!(good * 100 > n * 95, "good {good} of {n}");
+        let flat = GrayF32::filled(w, h, 0.5).unwrap();
+        assert!(matches!(
+            sgm(&flat, &r, &win_opts),
             Err(SgmError::Textureless { which: "left" })
         ));
     }
