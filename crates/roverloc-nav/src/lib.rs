@@ -51,6 +51,7 @@
 #![allow(non_snake_case)]
 #![deny(missing_docs)]
 
+pub mod attitude_ekf;
 pub mod block_adjustment;
 pub mod camera_model;
 pub mod laser;

@@ -21,7 +21,8 @@
 //! far to judge it). Otherwise `K = P⁻ S⁻¹`, `x = x⁻ + K y`, `P = (I − K) P⁻ (I − K)ᵀ + K R Kᵀ`
 //! (Joseph form).
 //!
-//! No IMU in the CARMEN logs, so the 3D-attitude part of seed 004's filter is not built here.
+//! The 3D-attitude part of seed 004's filter (gyro, gravity, heading fixes) is
+//! [`crate::attitude_ekf`]; no CARMEN log carries an IMU, so `roverloc laser` does not use it.
 //!
 //! Failure modes: a singular S rejects the update (counted as rejected); non-finite inputs
 //! leave the state unchanged.
