@@ -1556,6 +1556,28 @@ mod tests {
         }
     }
 
+    /// Away from the borders (4 px; 48 px on the left, beyond the search), `a` agrees with
+    /// `full` to 0.25 px at 98 % of the pixels and with the truth `d` to 0.5 px at 95 %.
+    fn agrees_with_full_and_truth(
+        a: &DisparityMap,
+        full: &DisparityMap,
+        d: impl Fn(f64, f64) -> f64,
+    ) {
+        let (w, h) = (a.disparity.width() as usize, a.disparity.height() as usize);
+        let (mut n, mut agree, mut good) = (0, 0, 0);
+        for y in 4..h - 4 {
+            for x in 48..w - 4 {
+                let i = y * w + x;
+                let (p, q) = (a.disparity.data()[i], full.disparity.data()[i]);
+                n += 1;
+                agree += usize::from((p - q).abs() < 0.25);
+                good += usize::from((f64::from(p) - d(x as f64, y as f64)).abs() < 0.5);
+            }
+        }
+        assert!(agree * 100 > n * 98, "agree {agree} of {n}");
+        assert!(good * 100 > n * 95, "good {good} of {n}");
+    }
+
     #[test]
     fn coarse_row_limits_shrink_the_search_and_keep_the_map() {
         // A ground-plane-like pair: the disparity grows down the image (8 px at the top, 40
@@ -1591,18 +1613,7 @@ mod tests {
         assert_eq!(bits(&a), bits(&b));
         assert!(a.searched_fraction < 0.6 && full.searched_fraction == 1.0);
         // Away from the borders the limited map agrees with the full one and the truth.
-        let (mut n, mut agree, mut good) = (0, 0, 0);
-        for y in 4..h as usize - 4 {
-            for x in 48..w as usize - 4 {
-                let i = y * w as usize + x;
-                let (p, q) = (a.disparity.data()[i], full.disparity.data()[i]);
-                n += 1;
-                agree += usize::from((p - q).abs() < 0.25);
-                good += usize::from((f64::from(p) - d(x as f64, y as f64)).abs() < 0.5);
-            }
-        }
-        assert!(agree * 100 > n * 98, "agree {agree} of {n}");
-        assert!(good * 100 > n * 95, "good {good} of {n}");
+        agrees_with_full_and_truth(&a, &full, d);
         // Textureless images are still reported as such.
         let flat = GrayF32::filled(w, h, 0.5).unwrap();
         assert!(matches!(
@@ -1654,18 +1665,7 @@ mod tests {
         assert_eq!(bits(&a), bits(&b));
         assert_eq!(a.status, b.status);
         assert!(a.searched_fraction < 0.6, "{}", a.searched_fraction);
-        let (mut n, mut agree, mut good) = (0, 0, 0);
-        for y in 4..h as usize - 4 {
-            for x in 48..w as usize - 4 {
-                let i = y * w as usize + x;
-                let (p, q) = (a.disparity.data()[i], full.disparity.data()[i]);
-                n += 1;
-                agree += usize::from((p - q).abs() < 0.25);
-                good += usize::from((f64::from(p) - d(x as f64, y as f64)).abs() < 0.5);
-            }
-        }
-        assert!(agree * 100 > n * 98, "agree {agree} of {n}");
-        assert!(good * 100 > n * 95, "good {good} of {n}");
+        agrees_with_full_and_truth(&a, &full, d);
         let flat = GrayF32::filled(w, h, 0.5).unwrap();
         assert!(matches!(
             sgm(&flat, &r, &win_opts),

@@ -396,33 +396,11 @@ pub fn close_loops(
 
 #[cfg(test)]
 mod tests {
-    use super::super::carmen::{LaserMessage, LogPose};
-    use super::super::simulate::{Room, ray_cast_ranges};
+    use super::super::simulate::{Room, flaser_scan};
     use super::*;
 
     fn scan(room: &Room, truth: &Pose2, k: usize) -> LaserScan {
-        let n = 361;
-        let ranges = ray_cast_ranges(room, truth, n, 30.0)
-            .into_iter()
-            .map(|r| r.unwrap_or(81.83))
-            .collect();
-        let inc = super::super::carmen::flaser_angle_increment(n);
-        let lp = LogPose {
-            x: truth.x,
-            y: truth.y,
-            theta: truth.theta,
-        };
-        LaserScan {
-            timestamp: k as f64,
-            ranges,
-            start_angle: -180.0 * inc,
-            angle_increment: inc,
-            max_range: None,
-            laser_pose: lp,
-            odom_pose: lp,
-            message: LaserMessage::Flaser,
-            line: k + 1,
-        }
+        flaser_scan(room, truth, truth, 361, k as f64, k + 1)
     }
 
     /// Two laps around the room with odometry poses that drift in heading: the second lap's

@@ -323,33 +323,11 @@ impl LaserOdometry {
 
 #[cfg(test)]
 mod tests {
-    use super::super::carmen::{LaserMessage, LogPose};
-    use super::super::simulate::{Room, ray_cast_ranges};
+    use super::super::simulate::{Room, flaser_scan};
     use super::*;
 
     fn scan_at(room: &Room, truth: &Pose2, odom: &Pose2, k: usize) -> LaserScan {
-        let n = 181;
-        let ranges = ray_cast_ranges(room, truth, n, 30.0)
-            .into_iter()
-            .map(|r| r.unwrap_or(81.83))
-            .collect();
-        let inc = super::super::carmen::flaser_angle_increment(n);
-        let lp = LogPose {
-            x: odom.x,
-            y: odom.y,
-            theta: odom.theta,
-        };
-        LaserScan {
-            timestamp: k as f64 * 0.1,
-            ranges,
-            start_angle: -90.0 * inc,
-            angle_increment: inc,
-            max_range: None,
-            laser_pose: lp,
-            odom_pose: lp,
-            message: LaserMessage::Flaser,
-            line: k + 1,
-        }
+        flaser_scan(room, truth, odom, 181, k as f64 * 0.1, k + 1)
     }
 
     /// A drive through the simulated room with biased odometry (3 % scale, a heading drift):

@@ -10,7 +10,7 @@
 //! a test does not hinge on how a point exactly on a border rounds); a beam with no wall within `max_range` is `None` (a no-return).
 
 use super::Pose2;
-use super::carmen::flaser_angle_increment;
+use super::carmen::{LaserMessage, LaserScan, LogPose, flaser_angle_increment};
 
 /// A set of wall segments `[x0, y0, x1, y1]` in the map frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -121,6 +121,40 @@ pub fn ray_cast_scan(
             r.map(|r| [r * a.cos(), r * a.sin()])
         })
         .collect()
+}
+
+/// A FLASER-style scan of `beams` beams (1° or 0.5° spacing, centred on the laser x axis)
+/// taken at `truth` in `room`, logging `odom` as both its laser and odometry pose; no-returns
+/// as 81.83 m (the CARMEN maximum); stamped `timestamp`, line `line`.
+pub fn flaser_scan(
+    room: &Room,
+    truth: &Pose2,
+    odom: &Pose2,
+    beams: usize,
+    timestamp: f64,
+    line: usize,
+) -> LaserScan {
+    let ranges = ray_cast_ranges(room, truth, beams, 30.0)
+        .into_iter()
+        .map(|r| r.unwrap_or(81.83))
+        .collect();
+    let inc = flaser_angle_increment(beams);
+    let lp = LogPose {
+        x: odom.x,
+        y: odom.y,
+        theta: odom.theta,
+    };
+    LaserScan {
+        timestamp,
+        ranges,
+        start_angle: -0.5 * beams.saturating_sub(1) as f64 * inc,
+        angle_increment: inc,
+        max_range: None,
+        laser_pose: lp,
+        odom_pose: lp,
+        message: LaserMessage::Flaser,
+        line,
+    }
 }
 
 #[cfg(test)]
