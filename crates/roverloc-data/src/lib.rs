@@ -18,6 +18,7 @@
 
 pub mod dataset;
 pub mod error;
+pub mod euroc;
 pub mod kitti;
 pub mod station;
 pub mod truth;

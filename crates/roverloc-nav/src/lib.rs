@@ -54,6 +54,7 @@
 pub mod attitude_ekf;
 pub mod block_adjustment;
 pub mod camera_model;
+pub mod euroc_stereo;
 pub mod laser;
 pub mod pipeline;
 pub mod station_localization;
