@@ -53,8 +53,10 @@
 #![allow(non_snake_case)]
 #![deny(missing_docs)]
 
+pub mod attitude_ekf;
 pub mod block_adjustment;
 pub mod camera_model;
+pub mod euroc_stereo;
 pub mod laser;
 pub mod pipeline;
 pub mod station_localization;

@@ -10,7 +10,7 @@
 //! a test does not hinge on how a point exactly on a border rounds); a beam with no wall within `max_range` is `None` (a no-return).
 
 use super::Pose2;
-use super::carmen::flaser_angle_increment;
+use super::carmen::{LaserMessage, LaserScan, LogPose, flaser_angle_increment};
 
 /// A set of wall segments `[x0, y0, x1, y1]` in the map frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,7 +87,12 @@ impl Room {
 }
 
 /// Beam ranges of an `n`-beam scan from `T_map_laser` (`None`: no wall within `max_range`).
-pub fn ray_cast_ranges(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f64) -> Vec<Option<f64>> {
+pub fn ray_cast_ranges(
+    room: &Room,
+    T_map_laser: &Pose2,
+    n: usize,
+    max_range: f64,
+) -> Vec<Option<f64>> {
     let inc = flaser_angle_increment(n);
     let start = -0.5 * n.saturating_sub(1) as f64 * inc;
     (0..n)
@@ -100,7 +105,12 @@ pub fn ray_cast_ranges(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f6
 }
 
 /// The endpoints `p_laser` of an `n`-beam scan from `T_map_laser` (`None`: no return).
-pub fn ray_cast_scan(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f64) -> Vec<Option<[f64; 2]>> {
+pub fn ray_cast_scan(
+    room: &Room,
+    T_map_laser: &Pose2,
+    n: usize,
+    max_range: f64,
+) -> Vec<Option<[f64; 2]>> {
     let inc = flaser_angle_increment(n);
     let start = -0.5 * n.saturating_sub(1) as f64 * inc;
     ray_cast_ranges(room, T_map_laser, n, max_range)
@@ -111,6 +121,40 @@ pub fn ray_cast_scan(room: &Room, T_map_laser: &Pose2, n: usize, max_range: f64)
             r.map(|r| [r * a.cos(), r * a.sin()])
         })
         .collect()
+}
+
+/// A FLASER-style scan of `beams` beams (1° or 0.5° spacing, centred on the laser x axis)
+/// taken at `truth` in `room`, logging `odom` as both its laser and odometry pose; no-returns
+/// as 81.83 m (the CARMEN maximum); stamped `timestamp`, line `line`.
+pub fn flaser_scan(
+    room: &Room,
+    truth: &Pose2,
+    odom: &Pose2,
+    beams: usize,
+    timestamp: f64,
+    line: usize,
+) -> LaserScan {
+    let ranges = ray_cast_ranges(room, truth, beams, 30.0)
+        .into_iter()
+        .map(|r| r.unwrap_or(81.83))
+        .collect();
+    let inc = flaser_angle_increment(beams);
+    let lp = LogPose {
+        x: odom.x,
+        y: odom.y,
+        theta: odom.theta,
+    };
+    LaserScan {
+        timestamp,
+        ranges,
+        start_angle: -0.5 * beams.saturating_sub(1) as f64 * inc,
+        angle_increment: inc,
+        max_range: None,
+        laser_pose: lp,
+        odom_pose: lp,
+        message: LaserMessage::Flaser,
+        line,
+    }
 }
 
 #[cfg(test)]
@@ -125,8 +169,19 @@ mod tests {
         assert!((r[90].unwrap() - 3.0).abs() < 1e-12, "straight ahead");
         assert!((r[0].unwrap() - 1.0).abs() < 1e-12, "rightmost beam: −90°");
         assert!((r[180].unwrap() - 1.0).abs() < 1e-12);
-        let pts = ray_cast_scan(&room, &Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), 181, 30.0);
-        assert!((pts[90].unwrap()[0] - 1.0).abs() < 1e-12, "in the laser frame");
-        assert!(ray_cast_ranges(&room, &p, 181, 2.0)[90].is_none(), "beyond max range");
+        let pts = ray_cast_scan(
+            &room,
+            &Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+            181,
+            30.0,
+        );
+        assert!(
+            (pts[90].unwrap()[0] - 1.0).abs() < 1e-12,
+            "in the laser frame"
+        );
+        assert!(
+            ray_cast_ranges(&room, &p, 181, 2.0)[90].is_none(),
+            "beyond max range"
+        );
     }
 }
