@@ -160,3 +160,58 @@ fn vo_on_the_first_kitti_frames_scored_by_eval() {
     }
     let _ = std::fs::remove_dir_all(&tmp);
 }
+
+/// The EuRoC excerpt (10 raw frames, the MAV still on the ground, ~2 mm of motion): read,
+/// rectified and tracked; the body trajectory in TUM against the Vicon ground truth. A
+/// loader and zero-motion check, not a drift number (the data's README says as much).
+#[test]
+fn vo_on_the_euroc_excerpt_stays_put() {
+    let Some(dir) = shared_data("vo/euroc_v1_01_easy_10f") else {
+        return;
+    };
+    let tmp = std::env::temp_dir().join(format!("roverloc-vo-euroc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).unwrap();
+    let est = tmp.join("est.txt");
+    let v = run_json(
+        bin()
+            .args(["vo", "--format", "euroc", "--json", "--out"])
+            .arg(&est)
+            .arg(&dir),
+    );
+    assert_eq!(v["frames"], 10);
+    assert_eq!(v["lost"], 0);
+    let text = std::fs::read_to_string(&est).unwrap();
+    let rows: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(rows.len(), 10);
+    assert_eq!(
+        rows[0].split_whitespace().count(),
+        8,
+        "TUM rows by default for EuRoC"
+    );
+    assert!(rows[0].starts_with("1403715274.31"), "{}", rows[0]);
+    let r = run_json(
+        bin()
+            .args(["eval", "--json", "--format", "tum", "--gt"])
+            .arg(dir.join("groundtruth_tum.txt"))
+            .arg("--est")
+            .arg(&est),
+    );
+    let ate = r["ate_se3"]["error_m"]["rmse"].as_f64().unwrap();
+    // Measured 0.8 mm.
+    assert!(ate < 0.005, "ATE {ate} m");
+    // A missing calibration file is named.
+    let bad = tmp.join("bad");
+    std::fs::create_dir_all(bad.join("mav0/cam0")).unwrap();
+    let out = bin()
+        .args(["vo", "--format", "euroc", "--out"])
+        .arg(tmp.join("x.txt"))
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("cam0/sensor.yaml"), "{e}");
+    assert!(!tmp.join("x.txt").exists());
+    let _ = std::fs::remove_dir_all(&tmp);
+}

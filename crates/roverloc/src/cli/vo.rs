@@ -22,7 +22,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use roverloc_data::KittiSequence;
+use roverloc_data::euroc::EurocSequence;
 use roverloc_image::io::read_gray;
+use roverloc_nav::euroc_stereo::EurocStereo;
 use roverloc_nav::trajectory_io::{kitti_text, tum_text};
 use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
 use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
@@ -35,6 +37,9 @@ use super::output::write_atomic;
 pub enum SequenceFormat {
     /// KITTI odometry: image_0/, image_1/, calib.txt (times.txt optional).
     Kitti,
+    /// EuRoC MAV / ASL: mav0/cam0, mav0/cam1 (sensor.yaml, data.csv, data/); the raw pair is
+    /// rectified, and the trajectory is of the body (IMU) frame, as EuRoC's ground truth.
+    Euroc,
 }
 
 /// Trajectory file formats.
@@ -75,9 +80,9 @@ pub struct VoArgs {
     /// Output trajectory file.
     #[arg(long)]
     out: PathBuf,
-    /// Trajectory format.
-    #[arg(long, value_enum, default_value_t = TrajFormat::Kitti)]
-    traj_format: TrajFormat,
+    /// Trajectory format (default: kitti for KITTI input, tum for EuRoC).
+    #[arg(long, value_enum)]
+    traj_format: Option<TrajFormat>,
     /// VO method.
     #[arg(long, value_enum, default_value_t = ModeArg::LocalBa)]
     mode: ModeArg,
@@ -138,16 +143,31 @@ pub struct VoArgs {
 /// # Errors
 /// An unreadable sequence (file named), an unwritable output.
 pub fn run(args: &VoArgs) -> Result<ExitCode> {
-    let mut seq = match args.format {
-        SequenceFormat::Kitti => KittiSequence::open(&args.sequence)?,
+    let source = match args.format {
+        SequenceFormat::Kitti => {
+            let mut seq = KittiSequence::open(&args.sequence)?;
+            if args.max_frames > 0 {
+                seq.frames.truncate(args.max_frames);
+            }
+            Source::Kitti(seq)
+        }
+        SequenceFormat::Euroc => {
+            let mut seq = EurocSequence::open(&args.sequence)?;
+            if !seq.unpaired.is_empty() {
+                tracing::warn!(
+                    "{}: {} time stamps in only one camera's data.csv (first {}): skipped",
+                    args.sequence.display(),
+                    seq.unpaired.len(),
+                    seq.unpaired[0]
+                );
+            }
+            if args.max_frames > 0 {
+                seq.frames.truncate(args.max_frames);
+            }
+            Source::Euroc(Box::new(EurocStereo::new(seq)?))
+        }
     };
-    if args.max_frames > 0 {
-        seq.frames.truncate(args.max_frames);
-    }
-    let rig = StereoRig {
-        K: seq.K,
-        baseline_m: seq.baseline_m,
-    };
+    let rig = source.rig();
     let vo_opts = VoOptions {
         corners: args.corners,
         min_disparity_px: args.min_disparity,
@@ -178,7 +198,8 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             },
         )?)),
     };
-    let bar = indicatif::ProgressBar::new(seq.frames.len() as u64);
+    let n = source.len();
+    let bar = indicatif::ProgressBar::new(n as u64);
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
@@ -186,10 +207,9 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
     let (mut keyframes, mut ba_s) = (0usize, 0.0);
     let t0 = Instant::now();
     let mut compute_s = 0.0;
-    for &k in &seq.frames {
-        let (l, r) = (seq.image_path(0, k), seq.image_path(1, k));
-        let (left, _) = read_gray(&l)?;
-        let (right, _) = read_gray(&r)?;
+    for i in 0..n {
+        let k = source.frame_id(i);
+        let (left, right) = source.images(i)?;
         let tc = Instant::now();
         let (step, extra) = vo
             .step(&left, &right)
@@ -201,7 +221,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             tracing::warn!("frame {k}: motion not estimated ({why}); taken as zero");
         }
         poses.push(step.T_world_cam);
-        times.push(seq.time(k));
+        times.push(source.time(i));
         let mut row = json!({
             "frame": k, "with_depth": step.with_depth, "tracked": step.tracked,
             "inliers": step.inliers, "lost": step.lost, "seconds": dt,
@@ -221,12 +241,18 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         // The keyframes at their final BA estimate (module doc).
         poses = v.trajectory();
     }
-    let text = match args.traj_format {
+    if let Source::Euroc(e) = &source {
+        poses = e.body_poses(&poses);
+    }
+    let traj_format = args.traj_format.unwrap_or(match args.format {
+        SequenceFormat::Kitti => TrajFormat::Kitti,
+        SequenceFormat::Euroc => TrajFormat::Tum,
+    });
+    let text = match traj_format {
         TrajFormat::Kitti => kitti_text(&poses),
         TrajFormat::Tum => tum_text(&times, &poses),
     };
     write_atomic(&args.out, text.as_bytes())?;
-    let n = seq.frames.len();
     let summary = json!({
         "sequence": args.sequence.display().to_string(),
         "out": args.out.display().to_string(),
@@ -251,6 +277,58 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where the rectified stereo frames come from.
+enum Source {
+    Kitti(KittiSequence),
+    Euroc(Box<EurocStereo>),
+}
+
+impl Source {
+    fn len(&self) -> usize {
+        match self {
+            Source::Kitti(s) => s.frames.len(),
+            Source::Euroc(e) => e.sequence.frames.len(),
+        }
+    }
+
+    fn rig(&self) -> StereoRig {
+        match self {
+            Source::Kitti(s) => StereoRig {
+                K: s.K,
+                baseline_m: s.baseline_m,
+            },
+            Source::Euroc(e) => e.rig(),
+        }
+    }
+
+    /// The frame's number in the sequence (KITTI's image index; EuRoC's position).
+    fn frame_id(&self, i: usize) -> usize {
+        match self {
+            Source::Kitti(s) => s.frames[i],
+            Source::Euroc(_) => i,
+        }
+    }
+
+    fn time(&self, i: usize) -> f64 {
+        match self {
+            Source::Kitti(s) => s.time(s.frames[i]),
+            Source::Euroc(e) => e.sequence.time(i),
+        }
+    }
+
+    fn images(&self, i: usize) -> Result<(roverloc_image::GrayF32, roverloc_image::GrayF32)> {
+        match self {
+            Source::Kitti(s) => {
+                let k = s.frames[i];
+                let (left, _) = read_gray(s.image_path(0, k))?;
+                let (right, _) = read_gray(s.image_path(1, k))?;
+                Ok((left, right))
+            }
+            Source::Euroc(e) => Ok(e.frame(i)?),
+        }
+    }
 }
 
 /// The local-BA extras of one frame.
