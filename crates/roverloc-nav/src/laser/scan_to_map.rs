@@ -56,12 +56,12 @@ pub struct LaserOdometryOptions {
     pub map_update_angle: f64,
     /// Predict with the wheel odometry and fuse in the EKF.
     pub use_odometry: bool,
-    /// Without odometry: predict by the last increment (else by the last pose).
+    /// Constant velocity: without odometry, predict by the last increment (else by the last
+    /// pose); with odometry, also match from that guess.
     pub constant_velocity: bool,
     /// Scale on the matcher's covariance before the EKF update.
     pub match_covariance_scale: f64,
-    /// Also match from the last pose (and, with odometry, from the constant-velocity guess)
-    /// and keep the match with the lowest mean residual.
+    /// Also match from the last pose, keeping the match with the lowest mean residual.
     pub multiple_starts: bool,
     /// A match the EKF gates out is still taken when its mean map residual is below the
     /// prediction's by more than this (the map, not the odometry, is the judge of a match).

@@ -70,7 +70,8 @@ pub struct LaserArgs {
     /// Ranges at or beyond are no-returns, m.
     #[arg(long, default_value_t = LaserOdometryOptions::default().max_range)]
     max_range: f64,
-    /// Without odometry: predict by the last pose instead of the last increment.
+    /// No constant-velocity guess: without odometry predict by the last pose instead of the
+    /// last increment; with odometry match from the odometry prediction alone.
     #[arg(long)]
     no_constant_velocity: bool,
     /// Scale on the matcher's covariance before the EKF update.
@@ -79,7 +80,7 @@ pub struct LaserArgs {
     /// EKF gate on the innovation's Mahalanobis distance² (χ²₃).
     #[arg(long, default_value_t = LaserOdometryOptions::default().ekf.gate)]
     gate: f64,
-    /// Also match from the last pose (and the constant-velocity guess) and keep the best.
+    /// Also match from the last pose, keeping the best fit.
     #[arg(long)]
     multiple_starts: bool,
     /// A gated-out match is still taken when its mean map residual beats the prediction's by
