@@ -56,6 +56,26 @@ pub struct StereoRig {
     pub baseline_m: f64,
 }
 
+impl StereoRig {
+    /// `K⁻¹`, after checking that the focal lengths and the baseline are positive.
+    ///
+    /// # Errors
+    /// [`NavError::Vo`] naming what is wrong.
+    pub fn K_inv(&self) -> Result<Matrix3<f64>, NavError> {
+        let K = &self.K;
+        K.try_inverse()
+            .filter(|_| {
+                K[(0, 0)] > 0.0
+                    && K[(1, 1)] > 0.0
+                    && self.baseline_m > 0.0
+                    && self.baseline_m.is_finite()
+            })
+            .ok_or_else(|| {
+                NavError::Vo("stereo rig: focal lengths and baseline must be positive".into())
+            })
+    }
+}
+
 /// The PnP solver of the motion step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PnpChoice {
@@ -147,15 +167,7 @@ impl StereoVo {
     /// # Errors
     /// [`NavError::Vo`] for a non-positive focal length or baseline, or bad options.
     pub fn new(rig: StereoRig, opts: VoOptions) -> Result<Self, NavError> {
-        let K = &rig.K;
-        let K_inv = K.try_inverse().filter(|_| {
-            K[(0, 0)] > 0.0 && K[(1, 1)] > 0.0 && rig.baseline_m > 0.0 && rig.baseline_m.is_finite()
-        });
-        let Some(K_inv) = K_inv else {
-            return Err(NavError::Vo(
-                "stereo rig: focal lengths and baseline must be positive".into(),
-            ));
-        };
+        let K_inv = rig.K_inv()?;
         if !(opts.sigma_px > 0.0 && opts.threshold_sigmas > 0.0 && opts.min_disparity_px > 0.0) {
             return Err(NavError::Vo(
                 "options: sigma_px, threshold_sigmas and min_disparity_px must be positive".into(),

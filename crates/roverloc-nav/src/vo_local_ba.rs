@@ -399,15 +399,8 @@ impl LocalBaVo {
     /// [`NavError::Vo`] for a non-positive focal length or baseline, or bad options (field
     /// named).
     pub fn new(rig: StereoRig, opts: LocalBaOptions) -> Result<Self, NavError> {
+        let K_inv = rig.K_inv()?;
         let K = &rig.K;
-        let K_inv = K.try_inverse().filter(|_| {
-            K[(0, 0)] > 0.0 && K[(1, 1)] > 0.0 && rig.baseline_m > 0.0 && rig.baseline_m.is_finite()
-        });
-        let Some(K_inv) = K_inv else {
-            return Err(NavError::Vo(
-                "stereo rig: focal lengths and baseline must be positive".into(),
-            ));
-        };
         let v = &opts.vo;
         let pos = |x: f64| x.is_finite() && x > 0.0;
         let bad = if !(pos(v.sigma_px) && pos(v.threshold_sigmas) && pos(v.min_disparity_px)) {
