@@ -64,8 +64,8 @@ pub struct EurocSequence {
 }
 
 /// The numbers of a `key: [a, b, …]` entry (possibly over several lines), or of the `data:`
-/// list under `key:` (a matrix entry), with the line it starts on.
-fn yaml_list(text: &str, key: &str, path: &Path) -> Result<(Vec<f64>, usize), DataError> {
+/// list under `key:` (a matrix entry).
+fn yaml_list(text: &str, key: &str, path: &Path) -> Result<Vec<f64>, DataError> {
     let lines: Vec<&str> = text.lines().collect();
     let start = lines
         .iter()
@@ -81,7 +81,6 @@ fn yaml_list(text: &str, key: &str, path: &Path) -> Result<(Vec<f64>, usize), Da
             return Err(DataError::field(path, key, "no `[…]` list"));
         }
     }
-    let first = k;
     let mut body = String::new();
     while k < lines.len() {
         let l = lines[k].split('#').next().unwrap_or("");
@@ -109,7 +108,7 @@ fn yaml_list(text: &str, key: &str, path: &Path) -> Result<(Vec<f64>, usize), Da
                 .ok_or_else(|| DataError::field(path, key, format!("`{s}` is not a finite number")))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    Ok((values, first + 1))
+    Ok(values)
 }
 
 fn yaml_word<'a>(text: &'a str, key: &str) -> Option<&'a str> {
@@ -145,7 +144,7 @@ pub fn read_sensor_yaml(path: &Path) -> Result<EurocCamera, DataError> {
             format!("`{m}`: only radial-tangential is read"),
         ));
     }
-    let (t, _) = yaml_list(&text, "T_BS", path)?;
+    let t = yaml_list(&text, "T_BS", path)?;
     if t.len() != 16 {
         return Err(DataError::field(
             path,
@@ -162,9 +161,9 @@ pub fn read_sensor_yaml(path: &Path) -> Result<EurocCamera, DataError> {
     let rotation = So3::from_matrix(&r)
         .ok_or_else(|| DataError::field(path, "T_BS.data", "not a rotation"))?;
     let T_body_cam = Se3::new(rotation, Vector3::new(t[3], t[7], t[11]));
-    let (res, _) = yaml_list(&text, "resolution", path)?;
-    let (k, _) = yaml_list(&text, "intrinsics", path)?;
-    let (d, _) = yaml_list(&text, "distortion_coefficients", path)?;
+    let res = yaml_list(&text, "resolution", path)?;
+    let k = yaml_list(&text, "intrinsics", path)?;
+    let d = yaml_list(&text, "distortion_coefficients", path)?;
     let size_ok = res.len() == 2
         && res
             .iter()
@@ -227,6 +226,17 @@ fn parse_error(path: &Path, line: usize, message: String) -> DataError {
     }
 }
 
+/// A nanosecond time stamp field.
+fn parse_ns(path: &Path, line: usize, field: &str) -> Result<i64, DataError> {
+    field.parse::<i64>().map_err(|_| {
+        parse_error(
+            path,
+            line,
+            format!("timestamp `{field}` is not an integer (ns)"),
+        )
+    })
+}
+
 /// `camN/data.csv`: `(t_ns, file name)` per row.
 fn read_frame_list(path: &Path) -> Result<Vec<(i64, String)>, DataError> {
     csv_rows(path)?
@@ -239,13 +249,7 @@ fn read_frame_list(path: &Path) -> Result<Vec<(i64, String)>, DataError> {
                     format!("expected `timestamp,filename`, got {} fields", f.len()),
                 ));
             }
-            let t = f[0].parse::<i64>().map_err(|_| {
-                parse_error(
-                    path,
-                    line,
-                    format!("timestamp `{}` is not an integer (ns)", f[0]),
-                )
-            })?;
+            let t = parse_ns(path, line, &f[0])?;
             Ok((t, f[1].clone()))
         })
         .collect()
@@ -263,13 +267,7 @@ fn read_imu(path: &Path) -> Result<Vec<ImuSample>, DataError> {
                     format!("expected 7 fields, got {}", f.len()),
                 ));
             }
-            let t_ns = f[0].parse::<i64>().map_err(|_| {
-                parse_error(
-                    path,
-                    line,
-                    format!("timestamp `{}` is not an integer (ns)", f[0]),
-                )
-            })?;
+            let t_ns = parse_ns(path, line, &f[0])?;
             let mut v = [0.0; 6];
             for (k, s) in f[1..].iter().enumerate() {
                 v[k] = s

@@ -88,16 +88,16 @@ pub struct MatchResult {
     pub points: usize,
 }
 
-/// H, g = Σ Jᵀ r and Σ r² at pose `xi` on one level.
+/// H, g = Σ Jᵀ r, Σ r² and Σ r at pose `xi` on one level.
 fn normal_equations(
     grid: &OccupancyGrid,
     points: &[[f64; 2]],
     xi: &Pose2,
-) -> (Matrix3<f64>, Vector3<f64>, f64) {
+) -> (Matrix3<f64>, Vector3<f64>, f64, f64) {
     let (s, c) = xi.theta.sin_cos();
     let mut h = [0.0f64; 6];
     let mut g = [0.0f64; 3];
-    let mut rr = 0.0;
+    let (mut rr, mut r_sum) = (0.0, 0.0);
     for p in points {
         let q = [c * p[0] - s * p[1] + xi.x, s * p[0] + c * p[1] + xi.y];
         let (m, grad) = grid.value_and_gradient(q);
@@ -114,9 +114,10 @@ fn normal_equations(
         g[1] += j[1] * r;
         g[2] += j[2] * r;
         rr += r * r;
+        r_sum += r;
     }
     let hm = Matrix3::new(h[0], h[1], h[2], h[1], h[3], h[4], h[2], h[4], h[5]);
-    (hm, Vector3::new(g[0], g[1], g[2]), rr)
+    (hm, Vector3::new(g[0], g[1], g[2]), rr, r_sum)
 }
 
 /// One damped Gauss–Newton step; false when H is not invertible.
@@ -156,7 +157,7 @@ pub fn match_scan(
             opts.coarse_iterations
         };
         for _ in 0..iterations {
-            let (mut h, mut g, _) = normal_equations(grid, points_laser, &xi);
+            let (mut h, mut g, _, _) = normal_equations(grid, points_laser, &xi);
             let pull = [
                 T_map_laser_init.x - xi.x,
                 T_map_laser_init.y - xi.y,
@@ -172,7 +173,8 @@ pub fn match_scan(
         }
     }
     xi.theta = super::wrap_angle(xi.theta);
-    let (h, _, rr) = normal_equations(&map.levels[0], points_laser, &xi);
+    // The finest level's pass at the solution also gives the mean residual.
+    let (h, _, rr, r_sum) = normal_equations(&map.levels[0], points_laser, &xi);
     let n = points_laser.len();
     let sigma2 = (rr / (n as f64 - 3.0)).max(opts.min_residual_variance);
     let covariance = h
@@ -183,7 +185,7 @@ pub fn match_scan(
         T_map_laser: xi,
         hessian: h,
         covariance,
-        mean_residual: mean_residual(map, points_laser, &xi),
+        mean_residual: r_sum / n as f64,
         points: n,
     })
 }
