@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use roverloc_geom::rover::RoverModel;
 use serde::Deserialize;
 
+use crate::KittiSequence;
 use crate::error::{DataError, parse_toml, read_text};
 use crate::station::Station;
 use crate::truth::{StationTruth, read_truth};
@@ -36,6 +37,9 @@ pub struct Manifest {
     /// Image bit depth (8 or 16).
     #[serde(default)]
     pub image_bit_depth: Option<u8>,
+    /// The visual-odometry image sequence (KITTI layout), relative to the data set.
+    #[serde(default)]
+    pub sequence: Option<String>,
 }
 
 /// An opened data set.
@@ -130,6 +134,44 @@ impl Dataset {
     /// Truth of station number `index`, if any.
     pub fn truth_of(&self, index: usize) -> Option<&StationTruth> {
         self.truth.iter().find(|t| t.index == index)
+    }
+}
+
+/// The visual-odometry image sequence of a simulated data set and its truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimSequence {
+    /// The frames and rectified rig (`sequence/` is in KITTI's odometry layout).
+    pub sequence: KittiSequence,
+    /// `truth/sequence_poses.txt` (KITTI rows of `T_navcam_l(0)_navcam_l(k)`), when present.
+    pub truth_poses: Option<PathBuf>,
+}
+
+impl SimSequence {
+    /// Opens the sequence of the data set at `root` (its manifest's `sequence` folder).
+    ///
+    /// # Errors
+    /// [`DataError`] naming `dataset.toml` when it has no `sequence` (the data set was
+    /// simulated without one), or the sequence's file and line.
+    pub fn open(root: &Path) -> Result<Self, DataError> {
+        let mpath = root.join("dataset.toml");
+        let manifest: Manifest = parse_toml(&read_text(&mpath)?, &mpath)?;
+        let Some(seq) = &manifest.sequence else {
+            return Err(DataError::field(
+                &mpath,
+                "sequence",
+                "this data set has no image sequence (simulate one with `roverloc sim --sequence-stride N`)",
+            ));
+        };
+        let sequence = KittiSequence::open(&root.join(seq))?;
+        let truth_poses = manifest
+            .truth
+            .as_ref()
+            .map(|t| root.join(t).join("sequence_poses.txt"))
+            .filter(|p| p.is_file());
+        Ok(Self {
+            sequence,
+            truth_poses,
+        })
     }
 }
 

@@ -23,7 +23,9 @@ pub mod kitti;
 pub mod station;
 pub mod truth;
 
-pub use dataset::{Dataset, Manifest, StationInput, find_dataset_root, load_station_dir};
+pub use dataset::{
+    Dataset, Manifest, SimSequence, StationInput, find_dataset_root, load_station_dir,
+};
 pub use error::DataError;
 pub use kitti::KittiSequence;
 pub use station::{HazcamPair, NavcamPair, Station, Telemetry};

@@ -209,7 +209,34 @@ pub fn track(
     points: &[[f64; 2]],
     opts: &KltOptions,
 ) -> Result<Vec<TrackResult>, ImageError> {
+    track_guided(prev, next, points, None, opts)
+}
+
+/// [`track`] with a predicted displacement per point (full-resolution pixels, `guesses[i]`
+/// for `points[i]`; a non-finite guess counts as zero): the coarsest level starts there
+/// instead of at zero flow, so motions beyond the pyramid's reach (a rover turning in place,
+/// a fast pan) can be followed when a motion model predicts them. The forward–backward check
+/// starts from the reverse of the flow found, as in [`track`].
+///
+/// # Errors
+/// As [`track`]; also [`ImageError::InvalidArgument`] when `guesses` has another length than
+/// `points`.
+pub fn track_guided(
+    prev: &Pyramid,
+    next: &Pyramid,
+    points: &[[f64; 2]],
+    guesses: Option<&[[f64; 2]]>,
+    opts: &KltOptions,
+) -> Result<Vec<TrackResult>, ImageError> {
     check_options(opts)?;
+    if let Some(g) = guesses
+        && g.len() != points.len()
+    {
+        return Err(ImageError::InvalidArgument {
+            name: "guesses",
+            what: "must have one displacement per point",
+        });
+    }
     let n = common_levels(prev, next, opts)?;
     let fwd = Tracker {
         from: prev,
@@ -223,11 +250,12 @@ pub fn track(
         levels: n,
         opts,
     });
-    let one = |buf: &mut Scratch, p: &[f64; 2]| {
+    let one = |buf: &mut Scratch, i: usize| {
         with_simd(PointJob {
             fwd: &fwd,
             bwd: bwd.as_ref(),
-            p: *p,
+            p: points[i],
+            guess: guesses.map(|g| g[i]),
             buf,
         })
     };
@@ -251,14 +279,11 @@ pub fn track(
     let tracked: Vec<TrackResult> = if opts.parallel {
         order
             .par_iter()
-            .map_init(|| Scratch::new(n), |buf, &i| one(buf, &points[i as usize]))
+            .map_init(|| Scratch::new(n), |buf, &i| one(buf, i as usize))
             .collect()
     } else {
         let mut buf = Scratch::new(n);
-        order
-            .iter()
-            .map(|&i| one(&mut buf, &points[i as usize]))
-            .collect()
+        order.iter().map(|&i| one(&mut buf, i as usize)).collect()
     };
     let mut out = tracked.clone();
     for (&i, r) in order.iter().zip(tracked) {
@@ -281,6 +306,7 @@ struct PointJob<'a> {
     fwd: &'a Tracker<'a>,
     bwd: Option<&'a Tracker<'a>>,
     p: [f64; 2],
+    guess: Option<[f64; 2]>,
     buf: &'a mut Scratch,
 }
 
@@ -289,8 +315,14 @@ impl Kernel for PointJob<'_> {
 
     #[inline(always)]
     fn run(self) -> TrackResult {
-        let Self { fwd, bwd, p, buf } = self;
-        let mut r = fwd.track_point(p, None, buf);
+        let Self {
+            fwd,
+            bwd,
+            p,
+            guess,
+            buf,
+        } = self;
+        let mut r = fwd.track_point(p, guess, buf);
         if let (Some(b), Some(max), TrackStatus::Tracked) = (bwd, fwd.opts.max_fb_error, r.status) {
             // Track back from the new position, starting from the reverse flow.
             let guess = [p[0] - r.point[0], p[1] - r.point[1]];
@@ -1230,6 +1262,55 @@ mod tests {
     }
 
     #[test]
+    fn a_guess_reaches_a_shift_beyond_the_pyramid() {
+        // 2 levels reach about ±20 px; the shift is 43 px.
+        let shift = [43.3, -6.8];
+        let (w, h) = (240, 160);
+        let p0 = Pyramid::new(&render(w, h, [0.0, 0.0]), 2, 8);
+        let p1 = Pyramid::new(&render(w, h, shift), 2, 8);
+        let pts: Vec<[f64; 2]> = grid_points(w, h, 30.0, 20.0)
+            .into_iter()
+            .filter(|p| p[0] + shift[0] < f64::from(w) - 20.0)
+            .collect();
+        let opts = KltOptions {
+            max_level: 1,
+            max_fb_error: Some(0.5),
+            ..KltOptions::default()
+        };
+        let good = |res: &[TrackResult]| {
+            pts.iter()
+                .zip(res)
+                .filter(|(p, r)| {
+                    r.is_tracked()
+                        && (r.point[0] - p[0] - shift[0]).hypot(r.point[1] - p[1] - shift[1]) < 0.05
+                })
+                .count()
+        };
+        let plain = track(&p0, &p1, &pts, &opts).unwrap();
+        let guesses = vec![[40.0, -5.0]; pts.len()];
+        let guided = track_guided(&p0, &p1, &pts, Some(&guesses), &opts).unwrap();
+        assert!(
+            good(&plain) < pts.len() / 4,
+            "{} of {}",
+            good(&plain),
+            pts.len()
+        );
+        assert_eq!(good(&guided), pts.len());
+        // Zero guesses are the plain tracker, to the bit; a NaN guess counts as zero.
+        let zero = track_guided(&p0, &p1, &pts, Some(&vec![[0.0, 0.0]; pts.len()]), &opts);
+        assert_eq!(zero.unwrap(), plain);
+        let nan = track_guided(
+            &p0,
+            &p1,
+            &pts,
+            Some(&vec![[f64::NAN, 0.0]; pts.len()]),
+            &opts,
+        );
+        assert_eq!(nan.unwrap(), plain);
+        assert!(track_guided(&p0, &p1, &pts, Some(&guesses[1..]), &opts).is_err());
+    }
+
+    #[test]
     fn border_windows_and_point_order() {
         // Windows that reach past every border (replicated samples) still recover the
         // shift, and the results do not depend on the order of the points.
@@ -1498,6 +1579,7 @@ mod tests {
                     fwd: &fwd,
                     bwd: None,
                     p: *p,
+                    guess: None,
                     buf: &mut buf,
                 }
                 .run();

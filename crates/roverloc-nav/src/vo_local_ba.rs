@@ -21,7 +21,12 @@
 //!    and the right `u_r`, so `2σ²` on `d = u − u_r`, which shares σ² with `u`), moved into the world frame with the keyframe's pose.
 //! 2. **Tracking.** Every frame tracks the landmarks of the *last keyframe* from that keyframe's
 //!    left image into its own (KLT, forward–backward), not from the previous frame, so a track
-//!    does not accumulate the KLT's drift between keyframes. The pose `T_cam_world` is the
+//!    does not accumulate the KLT's drift between keyframes. The KLT starts at each landmark's
+//!    projection under a constant-velocity prediction (the last frame-to-frame motion
+//!    repeated; [`LocalBaOptions::predict_motion`]) and, when that gives no pose, once more
+//!    from zero flow: a rover turning in place moves the image by ~100 px a frame (5° at
+//!    f = 1180 px), beyond the pyramid's reach from zero, and on the simulated 200 m traverses
+//!    the turns lost frames without the prediction. The pose `T_cam_world` is the
 //!    default absolute-pose estimator on the landmarks' world positions (LO-RANSAC with P3P
 //!    samples, ML refinement); each pixel's covariance is `σ²` plus, optionally
 //!    ([`LocalBaOptions::point_covariance_in_pnp`]), the landmark's covariance projected at the
@@ -104,7 +109,7 @@ use roverloc_geom::pnp::absolute_pose::{
 };
 use roverloc_image::GrayF32;
 use roverloc_image::corners::{CornerOptions, SubPixel, detect_corners};
-use roverloc_image::klt::{KltOptions, track};
+use roverloc_image::klt::{KltOptions, track, track_guided};
 use roverloc_image::pyramid::Pyramid;
 
 use crate::NavError;
@@ -121,6 +126,10 @@ pub struct LocalBaOptions {
     pub vo: VoOptions,
     /// Coarsest pyramid level of the keyframe-to-frame KLT.
     pub temporal_levels: usize,
+    /// Start the keyframe-to-frame KLT at each landmark's pixel predicted by a
+    /// constant-velocity motion (the last frame-to-frame motion repeated), and fall back to
+    /// zero flow when that fails (module doc, step 2).
+    pub predict_motion: bool,
     /// Keyframes in the BA window.
     pub window: usize,
     /// Oldest window keyframes held fixed (≥ 1).
@@ -164,6 +173,7 @@ impl Default for LocalBaOptions {
         Self {
             vo: VoOptions::default(),
             temporal_levels: 4,
+            predict_motion: true,
             window: 10,
             fixed: 1,
             kf_min_tracked_fraction: 0.7,
@@ -389,6 +399,9 @@ pub struct LocalBaVo {
     frames: Vec<FrameRecord>,
     /// `T_world_cam` of the last frame (online).
     T_world_cam: Se3,
+    /// The last frame-to-frame motion `T_prev_cam` (`None` at the start and after a lost
+    /// frame).
+    motion: Option<Se3>,
     frame: u64,
 }
 
@@ -454,6 +467,7 @@ impl LocalBaVo {
             map_start: 0,
             frames: Vec::new(),
             T_world_cam: Se3::identity(),
+            motion: None,
             frame: 0,
         })
     }
@@ -618,7 +632,17 @@ impl LocalBaVo {
             )));
         }
         out.step.with_depth = reference.ids.len();
-        match self.track_pose(&reference, &pyr) {
+        let T_world_prev = self.T_world_cam;
+        let guesses = self.predicted_flow(&reference);
+        let tracked = match (
+            self.track_pose(&reference, &pyr, guesses.as_deref()),
+            &guesses,
+        ) {
+            // The prediction can be wrong where the motion changes (a turn starts or ends).
+            (Err(_), Some(_)) => self.track_pose(&reference, &pyr, None),
+            (r, _) => r,
+        };
+        match tracked {
             Ok((T_cam_world, tracked, inl_ids, inl_px)) => {
                 out.step.tracked = tracked;
                 out.step.inliers = inl_ids.len();
@@ -642,6 +666,11 @@ impl LocalBaVo {
                 self.add_keyframe(self.T_world_cam, pyr, right, &[], &[], &mut out)?;
             }
         }
+        self.motion = out
+            .step
+            .lost
+            .is_none()
+            .then(|| T_world_prev.inverse() * self.T_world_cam);
         out.step.T_world_cam = self.T_world_cam;
         out.landmarks = self.landmarks.len();
         self.frame += 1;
@@ -660,6 +689,29 @@ impl LocalBaVo {
             || since >= o.kf_max_frames as u64
     }
 
+    /// The displacement of every reference pixel to where its landmark projects at the
+    /// constant-velocity prediction `T_world_cam · motion` (`None` without a motion or with
+    /// [`LocalBaOptions::predict_motion`] off; zero for a landmark behind the camera).
+    fn predicted_flow(&self, reference: &Reference) -> Option<Vec<[f64; 2]>> {
+        use roverloc_ba::CameraModel;
+        let motion = self.motion.filter(|_| self.opts.predict_motion)?;
+        let T_cam_world = (self.T_world_cam * motion).inverse();
+        let flow = reference
+            .ids
+            .iter()
+            .zip(&reference.px)
+            .map(|(id, px)| {
+                let q = T_cam_world.transform_point(&self.landmarks[id].p_world);
+                if q.z < 1e-3 {
+                    return [0.0, 0.0];
+                }
+                let u = self.cam.project(&self.calib[0], &q, None);
+                [u.x - px[0], u.y - px[1]]
+            })
+            .collect();
+        Some(flow)
+    }
+
     /// Tracks the reference keyframe's landmarks into `pyr` and solves `T_cam_world`: the
     /// pose, the tracked count, and the inlier landmarks with their pixels.
     #[allow(clippy::type_complexity)]
@@ -667,15 +719,17 @@ impl LocalBaVo {
         &self,
         reference: &Reference,
         pyr: &Pyramid,
+        guesses: Option<&[[f64; 2]]>,
     ) -> Result<(Se3, usize, Vec<u64>, Vec<[f64; 2]>), String> {
         let min = self.opts.vo.min_inliers;
         if reference.ids.len() < min {
             return Err(format!("{} landmarks in the keyframe", reference.ids.len()));
         }
-        let tr = track(
+        let tr = track_guided(
             &reference.pyramid,
             pyr,
             &reference.px,
+            guesses,
             &self.klt(self.opts.temporal_levels),
         )
         .map_err(|e| e.to_string())?;

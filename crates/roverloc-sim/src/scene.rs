@@ -269,6 +269,12 @@ pub struct TraverseConfig {
     pub speed_m_per_s: f64,
     /// Time spent at each station (for time stamps), seconds.
     pub dwell_s: f64,
+    /// Largest heading change between two drive samples of a turn in place, degrees; 0 turns
+    /// at once (one sample at the old heading, the next at the new). A visual-odometry
+    /// sequence needs a few degrees here: its tracker cannot follow a 20° jump.
+    pub turn_step_deg: f64,
+    /// Turning rate in place (for time stamps), degrees per second.
+    pub turn_rate_deg_per_s: f64,
 }
 
 impl Default for TraverseConfig {
@@ -282,6 +288,8 @@ impl Default for TraverseConfig {
             edge_margin_m: 14.0,
             speed_m_per_s: 0.05,
             dwell_s: 600.0,
+            turn_step_deg: 0.0,
+            turn_rate_deg_per_s: 1.0,
         }
     }
 }
@@ -446,7 +454,7 @@ impl SceneConfig {
         };
         // (field, value, low, high, inclusive low)
         let t = &self.terrain;
-        let ranges: [(&str, f64, f64, f64, bool); 33] = [
+        let ranges: [(&str, f64, f64, f64, bool); 35] = [
             ("terrain.size_m", t.size_m, 0.0, 1000.0, false),
             ("terrain.resolution_m", t.resolution_m, 0.0, 1.0, false),
             (
@@ -587,6 +595,20 @@ impl SceneConfig {
                 true,
             ),
             ("traverse.step_m", self.traverse.step_m, 0.0, 10.0, false),
+            (
+                "traverse.turn_step_deg",
+                self.traverse.turn_step_deg,
+                0.0,
+                180.0,
+                true,
+            ),
+            (
+                "traverse.turn_rate_deg_per_s",
+                self.traverse.turn_rate_deg_per_s,
+                0.0,
+                360.0,
+                false,
+            ),
             (
                 "traverse.max_tilt_deg",
                 self.traverse.max_tilt_deg,

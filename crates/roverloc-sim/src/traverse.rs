@@ -9,7 +9,8 @@
 //! `spacing_m` apart along them, and the path is centred on the DEM. The rover drives straight
 //! from station k−1 to k with the segment's heading (sampled every `step_m`), arrives with
 //! that heading (the station's yaw) and turns in place at the station before the next
-//! segment. Every sample is settled by [`crate::rover::rocker_bogie_settle`]. A path with a
+//! segment: at once, or in steps of at most `turn_step_deg` (at `turn_rate_deg_per_s`) so
+//! that a camera sequence can follow the turn. Every sample is settled by [`crate::rover::rocker_bogie_settle`]. A path with a
 //! station outside the DEM minus `edge_margin_m`, or a sample whose pitch or roll exceeds
 //! `max_tilt_deg`, is rejected and re-drawn (up to [`MAX_ATTEMPTS`] times).
 //!
@@ -190,6 +191,16 @@ fn settle(
     }
 }
 
+/// Steps of a turn in place by `turn` radians when no step may exceed `max_step` (0 when
+/// `max_step` is 0: the turn happens at once).
+fn turn_steps(turn: f64, max_step: f64) -> usize {
+    if max_step > 0.0 && turn != 0.0 {
+        (turn.abs() / max_step - 1e-9).ceil().max(1.0) as usize
+    } else {
+        0
+    }
+}
+
 fn drive(
     cfg: &TraverseConfig,
     terrain: &dyn HeightField,
@@ -206,6 +217,26 @@ fn drive(
             // Turn in place at station k−1 to the segment heading, then drive straight.
             let (a, b) = (pts[k - 1], pts[k]);
             let yaw = yaws[k];
+            let turn = yaw - yaws[k - 1];
+            let m = turn_steps(turn, cfg.turn_step_deg.to_radians());
+            let dt = if m > 0 {
+                turn.abs().to_degrees() / cfg.turn_rate_deg_per_s / m as f64
+            } else {
+                0.0
+            };
+            for j in 1..m {
+                time += dt;
+                let turn_yaw = yaws[k - 1] + turn * (j as f64 / m as f64);
+                let settled = settle(suspension, terrain, a, turn_yaw, max_tilt)?;
+                drive.push(DriveSample {
+                    time_s: time,
+                    segment: k,
+                    xy: a,
+                    yaw: turn_yaw,
+                    settled,
+                });
+            }
+            time += dt;
             let len = (b - a).norm();
             let steps = (len / cfg.step_m - 1e-9).ceil().max(1.0) as usize;
             for s in 0..steps {
@@ -284,6 +315,51 @@ mod tests {
         }
         assert_eq!(a.drive.len(), 1 + 3 * (4 + 1));
         assert!(a.drive.windows(2).all(|w| w[1].time_s >= w[0].time_s));
+        // Turning in steps: the same stations, no heading jump above the step, time for each.
+        let stepped_cfg = TraverseConfig {
+            turn_step_deg: 2.0,
+            turn_rate_deg_per_s: 0.5,
+            heading_sigma_deg: 30.0,
+            ..cfg.clone()
+        };
+        let instant = TraverseConfig {
+            heading_sigma_deg: 30.0,
+            ..cfg.clone()
+        };
+        let c =
+            generate_traverse(&instant, &Wavy, &susp, ext, &mut StdRng::seed_from_u64(9)).unwrap();
+        let d = generate_traverse(
+            &stepped_cfg,
+            &Wavy,
+            &susp,
+            ext,
+            &mut StdRng::seed_from_u64(9),
+        )
+        .unwrap();
+        let xy = |t: &Traverse| t.stations.iter().map(|s| s.xy).collect::<Vec<_>>();
+        assert_eq!(xy(&c), xy(&d));
+        let max_jump = |t: &Traverse| {
+            t.drive
+                .windows(2)
+                .map(|w| (w[1].yaw - w[0].yaw).abs())
+                .fold(0.0, f64::max)
+                .to_degrees()
+        };
+        assert!(max_jump(&c) > 5.0, "{}", max_jump(&c));
+        assert!(max_jump(&d) <= 2.0 + 1e-9, "{}", max_jump(&d));
+        let turned: f64 = d
+            .stations
+            .windows(2)
+            .map(|w| (w[1].yaw - w[0].yaw).abs().to_degrees())
+            .sum();
+        let extra = (d.stations[3].time_s - d.stations[0].time_s)
+            - (c.stations[3].time_s - c.stations[0].time_s);
+        assert!(
+            (extra - turned / 0.5).abs() < 1e-6,
+            "{extra} vs {}",
+            turned / 0.5
+        );
+        assert!(d.drive.windows(2).all(|w| w[1].time_s > w[0].time_s));
         // A path that cannot fit is reported.
         let big = TraverseConfig {
             stations: 30,

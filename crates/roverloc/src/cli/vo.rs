@@ -9,9 +9,16 @@
 //! roverloc eval --gt ../shared/data/vo/kitti_06_f000-050/poses.txt --est traj.txt
 //! ```
 //!
-//! A frame whose images cannot be read stops the run with the file named; a frame whose
-//! motion cannot be estimated is kept (motion taken as zero), warned about and counted in
-//! the summary. The trajectory is written atomically when the run completes; with the local
+//! `--format sim` reads the image sequence of a `roverloc sim` data set (`sequence/`, KITTI
+//! layout) and adds to the summary the evaluation against the simulator's truth
+//! (`truth_eval`: ATE, RPE, KITTI drift, as `roverloc eval` gives them).
+//!
+//! A frame whose images cannot be read (missing, corrupt, or another size than the first
+//! frame's) is skipped with a warning and listed in the summary (`skipped`); the VO goes on
+//! from the last good frame, and the trajectory has no row for it (TUM rows keep their time
+//! stamps; a KITTI trajectory is then shorter than the sequence). `--strict` stops at such a
+//! frame instead, with the file named. A frame whose motion cannot be estimated is kept
+//! (motion taken as zero), warned about and counted in the summary. The trajectory is written atomically when the run completes; with the local
 //! BA it holds the keyframes at their final BA estimate and every other frame relative to
 //! its keyframe.
 
@@ -21,11 +28,15 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use roverloc_data::KittiSequence;
 use roverloc_data::euroc::EurocSequence;
+use roverloc_data::{KittiSequence, SimSequence};
+use roverloc_image::GrayF32;
 use roverloc_image::io::read_gray;
 use roverloc_nav::euroc_stereo::EurocStereo;
-use roverloc_nav::trajectory_io::{kitti_text, tum_text};
+use roverloc_nav::trajectory_eval::{EvalOptions, EvalReport, evaluate};
+use roverloc_nav::trajectory_io::{
+    Trajectory, TrajectoryFormat, kitti_text, read_trajectory, tum_text,
+};
 use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
 use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
 use serde_json::json;
@@ -40,6 +51,9 @@ pub enum SequenceFormat {
     /// EuRoC MAV / ASL: mav0/cam0, mav0/cam1 (sensor.yaml, data.csv, data/); the raw pair is
     /// rectified, and the trajectory is of the body (IMU) frame, as EuRoC's ground truth.
     Euroc,
+    /// A `roverloc sim` data set (the folder with `dataset.toml`): its `sequence/` in KITTI
+    /// layout, scored against its truth.
+    Sim,
 }
 
 /// Trajectory file formats.
@@ -133,6 +147,9 @@ pub struct VoArgs {
     /// Only the first N frames (0: all).
     #[arg(long, default_value_t = 0)]
     max_frames: usize,
+    /// Stop at a frame whose images cannot be read, instead of skipping it with a warning.
+    #[arg(long)]
+    strict: bool,
     /// Print a JSON summary (per-frame statistics and timing) on stdout.
     #[arg(long)]
     json: bool,
@@ -143,9 +160,16 @@ pub struct VoArgs {
 /// # Errors
 /// An unreadable sequence (file named), an unwritable output.
 pub fn run(args: &VoArgs) -> Result<ExitCode> {
+    let mut truth_poses = None;
     let source = match args.format {
-        SequenceFormat::Kitti => {
-            let mut seq = KittiSequence::open(&args.sequence)?;
+        SequenceFormat::Kitti | SequenceFormat::Sim => {
+            let mut seq = if args.format == SequenceFormat::Sim {
+                let s = SimSequence::open(&args.sequence)?;
+                truth_poses = s.truth_poses;
+                s.sequence
+            } else {
+                KittiSequence::open(&args.sequence)?
+            };
             if args.max_frames > 0 {
                 seq.frames.truncate(args.max_frames);
             }
@@ -204,12 +228,22 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let (mut poses, mut times, mut frames, mut lost) = (Vec::new(), Vec::new(), Vec::new(), 0usize);
+    let (mut ids, mut skipped, mut size) = (Vec::new(), Vec::new(), None);
     let (mut keyframes, mut ba_s) = (0usize, 0.0);
     let t0 = Instant::now();
     let mut compute_s = 0.0;
     for i in 0..n {
         let k = source.frame_id(i);
-        let (left, right) = source.images(i)?;
+        let (left, right) = match source.images(i).and_then(|p| same_size(p, &mut size)) {
+            Ok(p) => p,
+            Err(e) if !args.strict => {
+                tracing::warn!("frame {k} skipped: {e:#}");
+                skipped.push(k);
+                bar.inc(1);
+                continue;
+            }
+            Err(e) => return Err(e.context(format!("frame {k}"))),
+        };
         let tc = Instant::now();
         let (step, extra) = vo
             .step(&left, &right)
@@ -222,6 +256,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         }
         poses.push(step.T_world_cam);
         times.push(source.time(i));
+        ids.push(k);
         let mut row = json!({
             "frame": k, "with_depth": step.with_depth, "tracked": step.tracked,
             "inliers": step.inliers, "lost": step.lost, "seconds": dt,
@@ -245,19 +280,36 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         poses = e.body_poses(&poses);
     }
     let traj_format = args.traj_format.unwrap_or(match args.format {
-        SequenceFormat::Kitti => TrajFormat::Kitti,
+        SequenceFormat::Kitti | SequenceFormat::Sim => TrajFormat::Kitti,
         SequenceFormat::Euroc => TrajFormat::Tum,
     });
+    if poses.is_empty() {
+        anyhow::bail!(
+            "{}: none of the {n} frames could be read",
+            args.sequence.display()
+        );
+    }
+    if !skipped.is_empty() && traj_format == TrajFormat::Kitti {
+        tracing::warn!(
+            "{} skipped frames have no row in the KITTI trajectory; --traj-format tum keeps the time stamps",
+            skipped.len()
+        );
+    }
     let text = match traj_format {
         TrajFormat::Kitti => kitti_text(&poses),
         TrajFormat::Tum => tum_text(&times, &poses),
     };
     write_atomic(&args.out, text.as_bytes())?;
-    let summary = json!({
+    let truth_eval = match &truth_poses {
+        Some(path) => Some(evaluate_against_truth(path, &ids, &poses)?),
+        None => None,
+    };
+    let mut summary = json!({
         "sequence": args.sequence.display().to_string(),
         "out": args.out.display().to_string(),
         "frames": n,
         "lost": lost,
+        "skipped": skipped,
         "mode": match args.mode { ModeArg::LocalBa => "local-ba", ModeArg::F2f => "f2f" },
         "pnp": format!("{:?}", args.pnp).to_lowercase(),
         "keyframes": keyframes,
@@ -267,16 +319,88 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         "frames_per_second": n as f64 / compute_s.max(1e-9),
         "per_frame": frames,
     });
+    if let Some(r) = &truth_eval {
+        summary["truth_eval"] = serde_json::to_value(r)?;
+    }
     if args.json {
         println!("{summary}");
     } else {
         println!(
-            "{n} frames ({lost} without a motion estimate) → {}; {:.1} frames/s (images read apart)",
+            "{n} frames ({lost} without a motion estimate, {} skipped) → {}; {:.1} frames/s (images read apart)",
+            skipped.len(),
             args.out.display(),
             n as f64 / compute_s.max(1e-9)
         );
+        if let Some(r) = &truth_eval {
+            let drift = r.kitti_drift.as_ref().or(r.kitti_drift_short.as_ref());
+            println!(
+                "against the truth: ATE (SE(3)) {:.4} m over {:.1} m{}",
+                r.ate_se3.error_m.rmse,
+                r.gt_path_length_m,
+                drift.map_or(String::new(), |d| format!(
+                    ", drift {:.3} % and {:.3} °/100 m ({} segments of {:?} m)",
+                    d.t_err_pct, d.r_err_deg_per_100m, d.segments, d.lengths_m
+                ))
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The pair unless its size differs from the first frame's (`size`, set by the first call).
+fn same_size(
+    (left, right): (GrayF32, GrayF32),
+    size: &mut Option<(u32, u32)>,
+) -> Result<(GrayF32, GrayF32)> {
+    let (l, r) = (
+        (left.width(), left.height()),
+        (right.width(), right.height()),
+    );
+    let want = *size.get_or_insert(l);
+    if l != want || r != want || l.0 == 0 || l.1 == 0 {
+        anyhow::bail!(
+            "images of {}×{} (left) and {}×{} (right) pixels, the sequence's are {}×{}",
+            l.0,
+            l.1,
+            r.0,
+            r.1,
+            want.0,
+            want.1
+        );
+    }
+    Ok((left, right))
+}
+
+/// The estimate of frames `ids` scored against the simulator's KITTI truth file (one row per
+/// frame number).
+fn evaluate_against_truth(
+    path: &std::path::Path,
+    ids: &[usize],
+    poses: &[roverloc_geom::lie::Se3],
+) -> Result<EvalReport> {
+    let gt_all = read_trajectory(path, TrajectoryFormat::Kitti)?;
+    let pick = |k: usize| {
+        gt_all.T_world_body.get(k).copied().with_context(|| {
+            format!(
+                "{}: no truth for frame {k} ({} rows)",
+                path.display(),
+                gt_all.len()
+            )
+        })
+    };
+    let gt = Trajectory {
+        T_world_body: ids.iter().map(|&k| pick(k)).collect::<Result<_>>()?,
+        timestamps: None,
+        lines: ids.iter().map(|k| k + 1).collect(),
+        warnings: gt_all.warnings.clone(),
+    };
+    let est = Trajectory {
+        T_world_body: poses.iter().map(|T| T.matrix()).collect(),
+        timestamps: None,
+        lines: (1..=poses.len()).collect(),
+        warnings: vec![],
+    };
+    Ok(evaluate(&gt, &est, &EvalOptions::default())?)
 }
 
 /// Where the rectified stereo frames come from.
