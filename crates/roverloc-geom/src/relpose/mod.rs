@@ -22,6 +22,7 @@
 //! | function | file | input | output | source |
 //! |---|---|---|---|---|
 //! | [`eight_point::eight_point`] | `eight_point.rs` | n ≥ 8 | one E, singular values (1, 1, 0) | Hartley 1997; seed 004 step 2 |
+//! | [`eight_point_ransac::eight_point_ransac`], [`eight_point_ransac::rotation_ransac`] | `eight_point_ransac.rs` | n ≥ 8 (n ≥ 2), outliers | pose `|t| = 1` (rotation only) + inliers | seed 004 §3 (8-point + RANSAC) |
 //! | [`five_point::five_point`] | `five_point.rs` | 5 | ≤ 10 E | Nistér 2004 (hidden variable, Sturm sequences) |
 //! | [`decompose::decompose_essential`], [`decompose::select_by_cheirality`] | `decompose.rs` | E, n ≥ 1 | 4 candidates → 1 pose | Hartley & Zisserman 2004 §9.6.2; seed 004 step 3 |
 //! | [`refine::refine_relative_pose`] | `refine.rs` (+ `refine_reprojection.rs`) | n ≥ 5, initial pose | ML pose, 5×5 covariance | Sampson / reprojection ML (Schur) |
@@ -53,6 +54,7 @@
 
 pub mod decompose;
 pub mod eight_point;
+pub mod eight_point_ransac;
 pub mod eiv_wtls;
 pub mod five_point;
 pub mod refine;
@@ -65,6 +67,7 @@ mod scenes;
 
 pub use decompose::{decompose_essential, pose_from_essential, select_by_cheirality};
 pub use eight_point::{eight_point, relative_pose_eight_point};
+pub use eight_point_ransac::{eight_point_ransac, rotation_ransac};
 pub use eiv_wtls::{EivEstimate, EivOptions, relative_orientation_eiv};
 pub use five_point::{five_point, five_point_poses};
 pub use refine::{RefineCost, RefineOptions, refine_relative_pose, with_known_baseline};

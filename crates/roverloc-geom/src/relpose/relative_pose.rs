@@ -98,7 +98,7 @@ pub struct RelativePoseResult {
 
 /// Squared Sampson distance of one correspondence (normalized coordinates `x1`, `x2`, z = 1).
 #[inline]
-fn sampson2(E: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
+pub(super) fn sampson2(E: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
     let ex1 = E * x1;
     let etx2 = E.transpose() * x2;
     let e = x2.dot(&ex1);
@@ -124,7 +124,7 @@ struct RelposeRansac<'a> {
 /// A random mismatch that happens to lie near its epipolar line triangulates behind a camera
 /// about half of the time; counting such a match as an inlier lets it pull the translation
 /// direction (it acts as a very near point), a measured failure mode at 30 % outliers.
-fn depth_plausible(T: &Se3, b1: &Vector3<f64>, b2: &Vector3<f64>, parallel_tol: f64) -> bool {
+pub(super) fn depth_plausible(T: &Se3, b1: &Vector3<f64>, b2: &Vector3<f64>, parallel_tol: f64) -> bool {
     if let Some((l1, l2)) = intersect_depths(T, b1, b2)
         && l1 > 0.0
         && l2 > 0.0
@@ -219,13 +219,13 @@ impl RelposeRansac<'_> {
 /// A RANSAC model: the pose and its essential matrix (computed once per model, not per
 /// residual).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct PoseModel {
-    T: Se3,
-    E: Matrix3<f64>,
+pub(super) struct PoseModel {
+    pub(super) T: Se3,
+    pub(super) E: Matrix3<f64>,
 }
 
 impl PoseModel {
-    fn new(T: Se3) -> Self {
+    pub(super) fn new(T: Se3) -> Self {
         Self {
             E: essential_from_pose(&T),
             T,
@@ -283,8 +283,19 @@ impl Estimator for RelposeRansac<'_> {
     }
 }
 
+/// A RANSAC error as a [`RelposeError`] (no model: `Degenerate(NoSolutionInFront)`).
+pub(super) fn ransac_error(e: RansacError) -> RelposeError {
+    match e {
+        RansacError::InvalidOption { name, what } => RelposeError::InvalidOption { name, what },
+        RansacError::TooFew { needed, got } => RelposeError::TooFew { needed, got },
+        RansacError::NoModel { .. } => {
+            RelposeError::Degenerate(RelposeDegeneracy::NoSolutionInFront)
+        }
+    }
+}
+
 /// `[x/z, y/z, 1]` of every bearing ([`to_image_plane`] in homogeneous form).
-fn to_normalized(
+pub(super) fn to_normalized(
     b: &[Vector3<f64>],
     what: &'static str,
 ) -> Result<Vec<Vector3<f64>>, RelposeError> {
@@ -346,13 +357,7 @@ pub fn estimate_relative_pose<R: Rng + ?Sized>(
         sigma: opts.sigma,
         cheirality_below: ransac_opts.threshold * ransac_opts.threshold,
     };
-    let res = lo_ransac(&est, &ransac_opts, rng).map_err(|e| match e {
-        RansacError::InvalidOption { name, what } => RelposeError::InvalidOption { name, what },
-        RansacError::TooFew { needed, got } => RelposeError::TooFew { needed, got },
-        RansacError::NoModel { .. } => {
-            RelposeError::Degenerate(RelposeDegeneracy::NoSolutionInFront)
-        }
-    })?;
+    let res = lo_ransac(&est, &ransac_opts, rng).map_err(ransac_error)?;
     // Final ML refinement on the inliers, re-classifying the inliers at the refined pose
     // until the set is stable: the RANSAC model's inlier set is close to, but not exactly, the
     // set the ML pose supports.
