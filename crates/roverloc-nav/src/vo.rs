@@ -143,6 +143,87 @@ pub struct VoStep {
     pub lost: Option<String>,
 }
 
+/// Checks the options both VO front ends share.
+///
+/// # Errors
+/// [`NavError::Vo`] naming the fields.
+pub(crate) fn check_options(opts: &VoOptions) -> Result<(), NavError> {
+    if !(opts.sigma_px > 0.0 && opts.threshold_sigmas > 0.0 && opts.min_disparity_px > 0.0) {
+        return Err(NavError::Vo(
+            "options: sigma_px, threshold_sigmas and min_disparity_px must be positive".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The pyramidal KLT with the forward–backward check of `opts`, down to level `levels`.
+pub(crate) fn klt_options(opts: &VoOptions, levels: usize) -> KltOptions {
+    KltOptions {
+        max_level: levels,
+        max_fb_error: Some(opts.fb_px),
+        ..KltOptions::default()
+    }
+}
+
+/// The stereo matches of one frame (module doc, step 1): left corners, where they were
+/// tracked in the right image, and their points in the left camera.
+pub(crate) struct StereoMatches {
+    pub(crate) left_px: Vec<[f64; 2]>,
+    pub(crate) right_px: Vec<[f64; 2]>,
+    pub(crate) points: Vec<Vector3<f64>>,
+}
+
+/// Corners of the left pyramid's image tracked into the right pyramid (module doc, step 1;
+/// `right` needs `opts.stereo_levels + 1` levels).
+///
+/// # Errors
+/// [`NavError::Vo`] from the corner detector or the KLT.
+pub(crate) fn stereo_matches(
+    rig: &StereoRig,
+    opts: &VoOptions,
+    left: &Pyramid,
+    right: &Pyramid,
+) -> Result<StereoMatches, NavError> {
+    let (K, f) = (&rig.K, rig.K[(0, 0)]);
+    let err = |e: roverloc_image::image::ImageError| NavError::Vo(e.to_string());
+    let corners = detect_corners(
+        &left.levels[0],
+        &CornerOptions {
+            max_corners: opts.corners,
+            // The left corner only places the windows that the stereo and temporal KLT
+            // track from; its own sub-pixel position cancels out of both.
+            subpixel: SubPixel::None,
+            ..CornerOptions::default()
+        },
+    )
+    .map_err(err)?;
+    let px: Vec<[f64; 2]> = corners.iter().map(|c| [c.x, c.y]).collect();
+    let tr = track(left, right, &px, &klt_options(opts, opts.stereo_levels)).map_err(err)?;
+    let mut m = StereoMatches {
+        left_px: Vec::new(),
+        right_px: Vec::new(),
+        points: Vec::new(),
+    };
+    for (u, t) in px.iter().zip(&tr) {
+        let d = u[0] - t.point[0];
+        if !t.is_tracked()
+            || (t.point[1] - u[1]).abs() > opts.max_row_error_px
+            || d < opts.min_disparity_px
+        {
+            continue;
+        }
+        let z = f * rig.baseline_m / d;
+        m.left_px.push(*u);
+        m.right_px.push(t.point);
+        m.points.push(Vector3::new(
+            (u[0] - K[(0, 2)]) * z / f,
+            (u[1] - K[(1, 2)]) * z / K[(1, 1)],
+            z,
+        ));
+    }
+    Ok(m)
+}
+
 /// The previous frame: its left pyramid, its corners and their 3-D points.
 struct Keyed {
     pyramid: Pyramid,
@@ -168,11 +249,7 @@ impl StereoVo {
     /// [`NavError::Vo`] for a non-positive focal length or baseline, or bad options.
     pub fn new(rig: StereoRig, opts: VoOptions) -> Result<Self, NavError> {
         let K_inv = rig.K_inv()?;
-        if !(opts.sigma_px > 0.0 && opts.threshold_sigmas > 0.0 && opts.min_disparity_px > 0.0) {
-            return Err(NavError::Vo(
-                "options: sigma_px, threshold_sigmas and min_disparity_px must be positive".into(),
-            ));
-        }
+        check_options(&opts)?;
         Ok(Self {
             rig,
             K_inv,
@@ -184,54 +261,18 @@ impl StereoVo {
     }
 
     fn klt(&self, levels: usize) -> KltOptions {
-        KltOptions {
-            max_level: levels,
-            max_fb_error: Some(self.opts.fb_px),
-            ..KltOptions::default()
-        }
+        klt_options(&self.opts, levels)
     }
 
     /// Corners of `left` with their stereo points (module doc, step 1); `left` keeps the
     /// pyramid for the next frame.
     fn stereo(&self, left: Pyramid, right: &GrayF32) -> Result<Keyed, NavError> {
-        let (K, f) = (&self.rig.K, self.rig.K[(0, 0)]);
-        let err = |e: roverloc_image::image::ImageError| NavError::Vo(e.to_string());
-        let corners = detect_corners(
-            &left.levels[0],
-            &CornerOptions {
-                max_corners: self.opts.corners,
-                // The left corner only places the windows that the stereo and temporal KLT
-                // track from; its own sub-pixel position cancels out of both.
-                subpixel: SubPixel::None,
-                ..CornerOptions::default()
-            },
-        )
-        .map_err(err)?;
-        let px: Vec<[f64; 2]> = corners.iter().map(|c| [c.x, c.y]).collect();
-        let kopts = self.klt(self.opts.stereo_levels);
-        let rpyr = Pyramid::new(right, kopts.max_level + 1, 8);
-        let tr = track(&left, &rpyr, &px, &kopts).map_err(err)?;
-        let (mut pixels, mut points) = (Vec::new(), Vec::new());
-        for (u, t) in px.iter().zip(&tr) {
-            let d = u[0] - t.point[0];
-            if !t.is_tracked()
-                || (t.point[1] - u[1]).abs() > self.opts.max_row_error_px
-                || d < self.opts.min_disparity_px
-            {
-                continue;
-            }
-            let z = f * self.rig.baseline_m / d;
-            pixels.push(*u);
-            points.push(Vector3::new(
-                (u[0] - K[(0, 2)]) * z / f,
-                (u[1] - K[(1, 2)]) * z / K[(1, 1)],
-                z,
-            ));
-        }
+        let rpyr = Pyramid::new(right, self.opts.stereo_levels + 1, 8);
+        let m = stereo_matches(&self.rig, &self.opts, &left, &rpyr)?;
         Ok(Keyed {
             pyramid: left,
-            pixels,
-            points,
+            pixels: m.left_px,
+            points: m.points,
         })
     }
 
