@@ -57,8 +57,18 @@
 //! than `min_inliers` RANSAC inliers, no model (planar scene: the 8-point's design is rank
 //! deficient; pure rotation missed by step 2), fewer than `scale_points` inliers in front for
 //! eq. (1). Outliers: RANSAC plus the cheirality test, but eq. (1) trusts its 5 nearest
-//! inliers — a wrong stereo match among them biases that camera's scale (the consistency
-//! test of step 5 catches it when the other camera is right). Drift grows without bound.
+//! inliers. A wrong temporal track among them biases one camera's scale (the consistency
+//! test of step 5 catches it); a wrong stereo point biases `μ` and `λ` alike, since both
+//! cameras share `X_lr¹`, and passes. Picking the 5 points with the *smallest* noisy stereo
+//! depth also favours overestimated disparities, so eq. (1) is biased low. Drift grows
+//! without bound.
+//!
+//! Measured (KITTI 06 frames 0–50, release, `roverloc vo --mode svo` then `roverloc eval`):
+//! no frame lost, every frame `both`; `λ/μ` 1.000 ± 0.017; `μ` / ground-truth step length
+//! median 0.965, mean 0.93 ± 0.11 with four frames at 0.5–0.8 (the jagged scale seed 004
+//! reports); drift over 10–50 m 8.2 % and 2.34°/100 m, ATE (SE(3)) 1.49 m, against frame-to-
+//! frame PnP's ([`crate::vo`]) 1.5 %, 2.19°/100 m, 0.20 m. 12–14 frames/s, 0.7–0.8× the
+//! frame-to-frame PnP's rate (one more KLT pass, two RANSACs and one rotation RANSAC).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::SeedableRng;
@@ -250,8 +260,8 @@ fn camera_motion(
     opts: &SvoOptions,
     rng: &mut StdRng,
 ) -> Result<CameraMotion, String> {
-    let r = eight_point_ransac(b1, b2, sigma, &ransac_options(opts), rng)
-        .map_err(|e| e.to_string())?;
+    let r =
+        eight_point_ransac(b1, b2, sigma, &ransac_options(opts), rng).map_err(|e| e.to_string())?;
     let n_in = r.inliers.iter().filter(|b| **b).count();
     if n_in < opts.vo.min_inliers {
         return Err(format!("{n_in} RANSAC inliers"));
@@ -454,7 +464,12 @@ impl SvoVo {
     }
 
     /// The four-image tracks from the previous frame into `left`, `right` (module doc, step 1).
-    fn tracks(&self, prev: &Frame, left: &Pyramid, right: &Pyramid) -> Result<FourViewTracks, String> {
+    fn tracks(
+        &self,
+        prev: &Frame,
+        left: &Pyramid,
+        right: &Pyramid,
+    ) -> Result<FourViewTracks, String> {
         let kopts = klt_options(&self.opts.vo, 3);
         let s = &prev.stereo;
         let tl = track(&prev.left, left, &s.left_px, &kopts).map_err(|e| e.to_string())?;
@@ -493,7 +508,10 @@ impl SvoVo {
             )));
         }
         let levels = self.opts.vo.stereo_levels.max(3) + 1;
-        let (lp, rp) = (Pyramid::new(left, levels, 8), Pyramid::new(right, levels, 8));
+        let (lp, rp) = (
+            Pyramid::new(left, levels, 8),
+            Pyramid::new(right, levels, 8),
+        );
         let mut out = SvoStep {
             step: VoStep {
                 T_world_cam: self.T_world_cam,
@@ -558,13 +576,7 @@ mod tests {
     /// left camera's motion `T_cam2_cam1`, pixel noise `sigma_px` (uniform, that σ), stereo
     /// points from the noisy frame-1 disparity, a fraction `outliers` of the frame-2 left
     /// and right tracks replaced by random pixels.
-    fn tracks(
-        rng: &mut StdRng,
-        T: &Se3,
-        n: usize,
-        sigma_px: f64,
-        outliers: f64,
-    ) -> FourViewTracks {
+    fn tracks(rng: &mut StdRng, T: &Se3, n: usize, sigma_px: f64, outliers: f64) -> FourViewTracks {
         let r = rig();
         let (K, b) = (r.K, r.baseline_m);
         let proj = |p: &Vector3<f64>| {
@@ -618,7 +630,13 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(seed);
         let t = tracks(&mut rng, T, 400, sigma_px, outliers);
         let r = rig();
-        estimate_motion(&r, &r.K_inv().unwrap(), &SvoOptions::default(), &t, &mut rng)
+        estimate_motion(
+            &r,
+            &r.K_inv().unwrap(),
+            &SvoOptions::default(),
+            &t,
+            &mut rng,
+        )
     }
 
     /// A KITTI-like step: 1 m forward, a little sideways and down, a 2° turn.
@@ -640,11 +658,17 @@ mod tests {
             .normalize()
             .dot(&T.translation.normalize())
             .acos();
-        assert!(rot < 0.1f64.to_radians(), "{what}: rotation error {rot} rad ({m:?})");
+        assert!(
+            rot < 0.1f64.to_radians(),
+            "{what}: rotation error {rot} rad ({m:?})"
+        );
         assert!((scale - 1.0).abs() < 0.04, "{what}: scale {scale} ({m:?})");
         assert!(dir < 0.03, "{what}: direction error {dir} rad ({m:?})");
         for s in [m.mu, m.lambda].into_iter().flatten() {
-            assert!((s / T.translation.norm() - 1.0).abs() < 0.06, "{what}: μ/λ {s}");
+            assert!(
+                (s / T.translation.norm() - 1.0).abs() < 0.06,
+                "{what}: μ/λ {s}"
+            );
         }
     }
 
@@ -678,7 +702,10 @@ mod tests {
             let m = run(&T, 0.2, 0.2, 3).unwrap();
             assert_eq!(m.used, SvoCombination::RotationOnly, "{what}: {m:?}");
             assert_eq!(m.T_cam2_cam1.translation, Vector3::zeros());
-            assert!(rotation_angle_between(&m.T_cam2_cam1.r(), &R.matrix()) < 5e-4, "{what}");
+            assert!(
+                rotation_angle_between(&m.T_cam2_cam1.r(), &R.matrix()) < 5e-4,
+                "{what}"
+            );
             assert!(m.mu.is_none() && m.lambda.is_none());
         }
     }

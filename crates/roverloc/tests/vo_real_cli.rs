@@ -161,6 +161,46 @@ fn vo_on_the_first_kitti_frames_scored_by_eval() {
     let _ = std::fs::remove_dir_all(&tmp);
 }
 
+/// `--mode svo` (seed 004's essential-matrix baseline) on the first KITTI frames: every frame
+/// has a motion from both cameras, and the scales μ, λ are the metric step lengths (the
+/// ground truth moves 1.19–1.21 m per frame here).
+#[test]
+fn svo_on_the_first_kitti_frames_has_metric_scales() {
+    let Some(dir) = shared_data("vo/kitti_06_f000-050") else {
+        return;
+    };
+    let est = std::env::temp_dir().join(format!("roverloc-svo-{}.txt", std::process::id()));
+    let v = run_json(
+        bin()
+            .args([
+                "vo",
+                "--max-frames",
+                "6",
+                "--json",
+                "--mode",
+                "svo",
+                "--out",
+            ])
+            .arg(&est)
+            .arg(&dir),
+    );
+    assert_eq!(v["mode"], "svo");
+    assert_eq!(v["frames"], 6);
+    assert_eq!(v["lost"], 0);
+    assert_eq!(std::fs::read_to_string(&est).unwrap().lines().count(), 6);
+    let _ = std::fs::remove_file(&est);
+    let frames = v["per_frame"].as_array().unwrap();
+    assert!(frames[0]["mu"].is_null());
+    for f in &frames[1..] {
+        // Measured on frames 1–5: μ 1.05–1.17 m, |λ − μ| ≤ 0.04 m, ~450 inliers per camera.
+        let (mu, lambda) = (f["mu"].as_f64().unwrap(), f["lambda"].as_f64().unwrap());
+        assert!((0.9..1.4).contains(&mu), "{f}");
+        assert!((lambda - mu).abs() < 0.1, "{f}");
+        assert_eq!(f["svo_used"], "both", "{f}");
+        assert!(f["inliers_left"].as_u64().unwrap() > 200, "{f}");
+    }
+}
+
 /// The EuRoC excerpt (10 raw frames, the MAV still on the ground, ~2 mm of motion): read,
 /// rectified and tracked; the body trajectory in TUM against the Vicon ground truth. A
 /// loader and zero-motion check, not a drift number (the data's README says as much).

@@ -177,7 +177,10 @@ impl Estimator for RotationOnly<'_> {
 
     fn fit(&self, sample: &[usize], models: &mut Vec<Matrix3<f64>>) {
         // Two (nearly) parallel bearings leave the rotation about them free.
-        let (p, q) = (self.b1[sample[0]].normalize(), self.b1[sample[1]].normalize());
+        let (p, q) = (
+            self.b1[sample[0]].normalize(),
+            self.b1[sample[1]].normalize(),
+        );
         if p.cross(&q).norm() > 1e-6 {
             models.push(self.solve(sample));
         }
@@ -258,7 +261,11 @@ mod tests {
             let x1 = p / p.z + noise(rng);
             let is_out = rng.random_range(0.0..1.0) < outliers;
             let x2 = if is_out {
-                Vector3::new(rng.random_range(-0.6..0.6), rng.random_range(-0.4..0.4), 1.0)
+                Vector3::new(
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.4..0.4),
+                    1.0,
+                )
             } else {
                 q / q.z + noise(rng)
             };
@@ -295,7 +302,10 @@ mod tests {
         let kept = (0..b1.len()).filter(|&i| r.inliers[i] && good[i]).count();
         let n_good = good.iter().filter(|g| **g).count();
         assert!(wrong <= 3, "{wrong} outliers accepted");
-        assert!(kept as f64 > 0.95 * n_good as f64, "{kept} of {n_good} inliers");
+        assert!(
+            kept as f64 > 0.95 * n_good as f64,
+            "{kept} of {n_good} inliers"
+        );
     }
 
     #[test]

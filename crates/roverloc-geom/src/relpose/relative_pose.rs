@@ -124,7 +124,12 @@ struct RelposeRansac<'a> {
 /// A random mismatch that happens to lie near its epipolar line triangulates behind a camera
 /// about half of the time; counting such a match as an inlier lets it pull the translation
 /// direction (it acts as a very near point), a measured failure mode at 30 % outliers.
-pub(super) fn depth_plausible(T: &Se3, b1: &Vector3<f64>, b2: &Vector3<f64>, parallel_tol: f64) -> bool {
+pub(super) fn depth_plausible(
+    T: &Se3,
+    b1: &Vector3<f64>,
+    b2: &Vector3<f64>,
+    parallel_tol: f64,
+) -> bool {
     if let Some((l1, l2)) = intersect_depths(T, b1, b2)
         && l1 > 0.0
         && l2 > 0.0

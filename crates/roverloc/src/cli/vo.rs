@@ -1,6 +1,7 @@
 //! `roverloc vo SEQUENCE_DIR --format kitti --out TRAJ.txt`: stereo visual odometry over an
 //! image sequence — keyframes with a sliding-window local BA ([`roverloc_nav::vo_local_ba`],
-//! `--mode local-ba`, the default) or frame to frame ([`roverloc_nav::vo`], `--mode f2f`) —
+//! `--mode local-ba`, the default), frame to frame ([`roverloc_nav::vo`], `--mode f2f`) or by
+//! seed 004's essential-matrix baseline ([`roverloc_nav::vo_svo`], `--mode svo`) —
 //! written as a KITTI (3 × 4 `T_world_cam0` rows, one per frame) or TUM (`t x y z qx qy qz
 //! qw`) trajectory.
 //!
@@ -28,6 +29,7 @@ use roverloc_nav::euroc_stereo::EurocStereo;
 use roverloc_nav::trajectory_io::{kitti_text, tum_text};
 use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
 use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
+use roverloc_nav::vo_svo::{SvoOptions, SvoVo};
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -67,6 +69,9 @@ pub enum ModeArg {
     LocalBa,
     /// Frame-to-frame PnP chaining.
     F2f,
+    /// Seed 004's essential-matrix baseline ("SVO"): 8-point RANSAC per camera, the scale
+    /// from the 5 nearest stereo points (eq. 1), frame to frame.
+    Svo,
 }
 
 /// Arguments of `roverloc vo`.
@@ -179,6 +184,13 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
     };
     let mut vo = match args.mode {
         ModeArg::F2f => Method::F2f(Box::new(StereoVo::new(rig, vo_opts)?)),
+        ModeArg::Svo => Method::Svo(Box::new(SvoVo::new(
+            rig,
+            SvoOptions {
+                vo: vo_opts,
+                ..SvoOptions::default()
+            },
+        )?)),
         ModeArg::LocalBa => Method::LocalBa(Box::new(LocalBaVo::new(
             rig,
             LocalBaOptions {
@@ -211,7 +223,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         let k = source.frame_id(i);
         let (left, right) = source.images(i)?;
         let tc = Instant::now();
-        let (step, extra) = vo
+        let (step, extra, svo) = vo
             .step(&left, &right)
             .with_context(|| format!("frame {k}"))?;
         let dt = tc.elapsed().as_secs_f64();
@@ -232,6 +244,11 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             row["keyframe"] = json!(x.keyframe);
             row["landmarks"] = json!(x.landmarks);
             row["ba"] = x.ba;
+        }
+        if let Some(serde_json::Value::Object(m)) = svo {
+            for (key, v) in m {
+                row[key] = v;
+            }
         }
         frames.push(row);
         bar.inc(1);
@@ -258,7 +275,11 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         "out": args.out.display().to_string(),
         "frames": n,
         "lost": lost,
-        "mode": match args.mode { ModeArg::LocalBa => "local-ba", ModeArg::F2f => "f2f" },
+        "mode": match args.mode {
+            ModeArg::LocalBa => "local-ba",
+            ModeArg::F2f => "f2f",
+            ModeArg::Svo => "svo",
+        },
         "pnp": format!("{:?}", args.pnp).to_lowercase(),
         "keyframes": keyframes,
         "ba_seconds": ba_s,
@@ -343,6 +364,7 @@ struct LocalBaExtra {
 enum Method {
     F2f(Box<StereoVo>),
     LocalBa(Box<LocalBaVo>),
+    Svo(Box<SvoVo>),
 }
 
 impl Method {
@@ -350,9 +372,23 @@ impl Method {
         &mut self,
         left: &roverloc_image::GrayF32,
         right: &roverloc_image::GrayF32,
-    ) -> Result<(VoStep, Option<LocalBaExtra>), roverloc_nav::NavError> {
+    ) -> Result<(VoStep, Option<LocalBaExtra>, Option<serde_json::Value>), roverloc_nav::NavError>
+    {
         match self {
-            Method::F2f(v) => Ok((v.step(left, right)?, None)),
+            Method::F2f(v) => Ok((v.step(left, right)?, None, None)),
+            Method::Svo(v) => {
+                let s = v.step(left, right)?;
+                let m = s.motion.as_ref();
+                let svo = json!({
+                    "mu": m.and_then(|m| m.mu), "lambda": m.and_then(|m| m.lambda),
+                    "inliers_left": m.map(|m| m.inliers_left),
+                    "inliers_right": m.map(|m| m.inliers_right),
+                    "parallax_px": m.map(|m| m.parallax_px).filter(|p| p.is_finite()),
+                    "svo_used": m.map(|m| m.used.as_str()),
+                    "camera_failure": m.and_then(|m| m.camera_failure.clone()),
+                });
+                Ok((s.step, None, Some(svo)))
+            }
             Method::LocalBa(v) => {
                 let s = v.step(left, right)?;
                 let ba = s.ba.as_ref().map_or(serde_json::Value::Null, |b| {
@@ -369,7 +405,7 @@ impl Method {
                     ba_seconds: s.ba.as_ref().map(|b| b.seconds),
                     ba,
                 };
-                Ok((s.step, Some(extra)))
+                Ok((s.step, Some(extra), None))
             }
         }
     }
