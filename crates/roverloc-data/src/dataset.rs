@@ -40,6 +40,13 @@ pub struct Manifest {
     /// The visual-odometry image sequence (KITTI layout), relative to the data set.
     #[serde(default)]
     pub sequence: Option<String>,
+    /// The telemetered trajectory (TUM: dead reckoning with the IMU's attitude), relative to
+    /// the data set.
+    #[serde(default)]
+    pub odometry: Option<String>,
+    /// The simulator's scene file, relative to the data set.
+    #[serde(default)]
+    pub scene: Option<String>,
 }
 
 /// An opened data set.
@@ -144,6 +151,12 @@ pub struct SimSequence {
     pub sequence: KittiSequence,
     /// `truth/sequence_poses.txt` (KITTI rows of `T_navcam_l(0)_navcam_l(k)`), when present.
     pub truth_poses: Option<PathBuf>,
+    /// The rig file.
+    pub rig: PathBuf,
+    /// The telemetered trajectory (`odometry.tum`), when the manifest names one.
+    pub odometry: Option<PathBuf>,
+    /// The scene file (its `capture` has the mast joints of the sequence), when named.
+    pub scene: Option<PathBuf>,
 }
 
 impl SimSequence {
@@ -171,6 +184,9 @@ impl SimSequence {
         Ok(Self {
             sequence,
             truth_poses,
+            rig: root.join(&manifest.rig),
+            odometry: manifest.odometry.as_ref().map(|p| root.join(p)),
+            scene: manifest.scene.as_ref().map(|p| root.join(p)),
         })
     }
 }

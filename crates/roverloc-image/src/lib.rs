@@ -26,6 +26,7 @@ pub mod disparity_points;
 pub mod epipolar_match;
 pub mod fast;
 pub mod filter;
+pub mod global_shift;
 pub mod gradient;
 pub mod hole_filling;
 pub mod image;

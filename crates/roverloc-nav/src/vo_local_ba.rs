@@ -26,7 +26,10 @@
 //!    repeated; [`LocalBaOptions::predict_motion`]) and, when that gives no pose, once more
 //!    from zero flow: a rover turning in place moves the image by ~100 px a frame (5° at
 //!    f = 1180 px), beyond the pyramid's reach from zero, and on the simulated 200 m traverses
-//!    the turns lost frames without the prediction. The pose `T_cam_world` is the
+//!    the turns lost frames without the prediction. When neither gives a pose (a wheel
+//!    dropping off a rock pitches the camera by 10° in one frame), the KLT starts a third
+//!    time at the images' dominant translation ([`roverloc_image::global_shift`],
+//!    [`LocalBaOptions::global_shift`]). The pose `T_cam_world` is the
 //!    default absolute-pose estimator on the landmarks' world positions (LO-RANSAC with P3P
 //!    samples, ML refinement); each pixel's covariance is `σ²` plus, optionally
 //!    ([`LocalBaOptions::point_covariance_in_pnp`]), the landmark's covariance projected at the
@@ -67,6 +70,18 @@
 //!    [`LocalBaVo::trajectory`] returns `T_world_kf · T_kf_cam` with the refined keyframes (as
 //!    ORB-SLAM2 writes its trajectories); [`LocalBaStep::step`] holds the online estimate.
 //!
+//! # Attitude prior
+//!
+//! [`LocalBaVo::step_with_attitude`] takes the camera's attitude from an IMU (the rover's
+//! attitude composed with the camera's mounting), as onboard rover VO does (MER: Maimone et
+//! al. 2007). Only the rotation between consecutive priors is used: it replaces the
+//! constant-velocity rotation of the KLT prediction, and a frame whose pose fails is turned
+//! by it (and moved on at the last velocity) instead of being left where the previous frame
+//! was. A lost frame otherwise costs its whole rotation for the rest of the trajectory: on
+//! the simulated 200 m traverses, wheels climbing rocks pitch the camera by up to 12° within
+//! one 0.5 m frame, the ground's foreshortening changes beyond what a translation-only KLT
+//! follows, and each such frame added its full pitch to the drift.
+//!
 //! # Cost
 //!
 //! A non-keyframe is one keyframe-to-frame KLT and one PnP; a keyframe adds corners, the
@@ -103,12 +118,13 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use roverloc_ba::problem::Camera as BaCamera;
 use roverloc_ba::{Intrinsics, Loss, Observation, Point, PoseBlock, Problem, SolverOptions};
-use roverloc_geom::lie::Se3;
+use roverloc_geom::lie::{Se3, So3};
 use roverloc_geom::pnp::absolute_pose::{
     AbsolutePoseOptions, Observations, estimate_absolute_pose,
 };
 use roverloc_image::GrayF32;
 use roverloc_image::corners::{CornerOptions, SubPixel, detect_corners};
+use roverloc_image::global_shift::{ShiftOptions, global_shift};
 use roverloc_image::klt::{KltOptions, track, track_guided};
 use roverloc_image::pyramid::Pyramid;
 
@@ -130,6 +146,9 @@ pub struct LocalBaOptions {
     /// constant-velocity motion (the last frame-to-frame motion repeated), and fall back to
     /// zero flow when that fails (module doc, step 2).
     pub predict_motion: bool,
+    /// When neither the prediction nor zero flow gives a pose, start the KLT once more at
+    /// the images' dominant translation ([`roverloc_image::global_shift`]).
+    pub global_shift: bool,
     /// Keyframes in the BA window.
     pub window: usize,
     /// Oldest window keyframes held fixed (≥ 1).
@@ -174,6 +193,7 @@ impl Default for LocalBaOptions {
             vo: VoOptions::default(),
             temporal_levels: 4,
             predict_motion: true,
+            global_shift: true,
             window: 10,
             fixed: 1,
             kf_min_tracked_fraction: 0.7,
@@ -402,6 +422,8 @@ pub struct LocalBaVo {
     /// The last frame-to-frame motion `T_prev_cam` (`None` at the start and after a lost
     /// frame).
     motion: Option<Se3>,
+    /// The attitude prior of the last frame ([`LocalBaVo::step_with_attitude`]).
+    attitude_prev: Option<So3>,
     frame: u64,
 }
 
@@ -468,6 +490,7 @@ impl LocalBaVo {
             frames: Vec::new(),
             T_world_cam: Se3::identity(),
             motion: None,
+            attitude_prev: None,
             frame: 0,
         })
     }
@@ -595,6 +618,30 @@ impl LocalBaVo {
     /// [`NavError::Vo`] when the images do not match each other or the previous frame's
     /// size; a frame whose pose fails is not an error (module doc).
     pub fn step(&mut self, left: &GrayF32, right: &GrayF32) -> Result<LocalBaStep, NavError> {
+        self.step_with_attitude(left, right, None)
+    }
+
+    /// [`LocalBaVo::step`] with an attitude prior: `R_ref_cam`, the left camera's rotation
+    /// in any fixed frame (an IMU's world frame composed with the camera's mounting), of which
+    /// only the rotation from the previous frame's prior is used. It replaces the rotation of
+    /// the constant-velocity prediction (step 2) and, when the frame's pose fails, the
+    /// frame's rotation (module doc, "Attitude prior"); the estimate itself comes from the
+    /// images. A `None` prior breaks the chain: the next frame has no relative prior.
+    ///
+    /// # Errors
+    /// As [`LocalBaVo::step`].
+    pub fn step_with_attitude(
+        &mut self,
+        left: &GrayF32,
+        right: &GrayF32,
+        R_ref_cam: Option<So3>,
+    ) -> Result<LocalBaStep, NavError> {
+        // The rotation from the previous frame's prior to this one's, in the camera frame.
+        let prior_rel = match (&self.attitude_prev, &R_ref_cam) {
+            (Some(a), Some(b)) => Some(a.inverse() * *b),
+            _ => None,
+        };
+        self.attitude_prev = R_ref_cam;
         if left.size() != right.size() {
             return Err(NavError::Vo(format!(
                 "left image {:?} and right image {:?} differ in size",
@@ -633,8 +680,8 @@ impl LocalBaVo {
         }
         out.step.with_depth = reference.ids.len();
         let T_world_prev = self.T_world_cam;
-        let guesses = self.predicted_flow(&reference);
-        let tracked = match (
+        let guesses = self.predicted_flow(&reference, prior_rel.as_ref());
+        let mut tracked = match (
             self.track_pose(&reference, &pyr, guesses.as_deref()),
             &guesses,
         ) {
@@ -642,6 +689,43 @@ impl LocalBaVo {
             (Err(_), Some(_)) => self.track_pose(&reference, &pyr, None),
             (r, _) => r,
         };
+        if tracked.is_err()
+            && self.opts.global_shift
+            && let Ok(Some(shift)) =
+                global_shift(&reference.pyramid, &pyr, &ShiftOptions::default())
+        {
+            // A jolt neither the prediction nor zero flow reaches: the images' dominant
+            // translation is mostly the unpredicted rotation, so it is added to the predicted
+            // flow (which keeps the parallax of the predicted translation) as the difference
+            // from its median; without a prediction every track starts at the translation.
+            let guesses = match &guesses {
+                Some(g) => {
+                    let median = |c: usize| {
+                        let mut v: Vec<f64> = g.iter().map(|f| f[c]).collect();
+                        v.sort_by(f64::total_cmp);
+                        v[v.len() / 2]
+                    };
+                    let d = [shift.flow[0] - median(0), shift.flow[1] - median(1)];
+                    g.iter().map(|f| [f[0] + d[0], f[1] + d[1]]).collect()
+                }
+                None => vec![shift.flow; reference.px.len()],
+            };
+            let retry = self.track_pose(&reference, &pyr, Some(&guesses));
+            tracing::debug!(
+                "frame {}: global shift {:?} (ZNCC {:.2}) from keyframe frame {}: {}",
+                self.frame,
+                shift.flow,
+                shift.zncc,
+                reference.frame,
+                match &retry {
+                    Ok(t) => format!("{} inliers", t.2.len()),
+                    Err(e) => e.clone(),
+                }
+            );
+            if retry.is_ok() {
+                tracked = retry;
+            }
+        }
         match tracked {
             Ok((T_cam_world, tracked, inl_ids, inl_px)) => {
                 out.step.tracked = tracked;
@@ -660,8 +744,13 @@ impl LocalBaVo {
                 }
             }
             Err(why) => {
-                // Lost: keep the last pose and restart the map from this frame.
+                // Lost: keep the last pose (turned by the attitude prior, moved on at the
+                // last velocity, when there is one) and restart the map from this frame.
                 out.step.lost = Some(why);
+                if let Some(R) = prior_rel {
+                    let t = self.motion.map_or(Vector3::zeros(), |m| m.translation);
+                    self.T_world_cam = self.T_world_cam * Se3::new(R, t);
+                }
                 self.landmarks.clear();
                 self.add_keyframe(self.T_world_cam, pyr, right, &[], &[], &mut out)?;
             }
@@ -690,11 +779,19 @@ impl LocalBaVo {
     }
 
     /// The displacement of every reference pixel to where its landmark projects at the
-    /// constant-velocity prediction `T_world_cam · motion` (`None` without a motion or with
+    /// constant-velocity prediction `T_world_cam · motion`, the motion's rotation replaced by
+    /// the attitude prior's `prior_rel` when there is one (`None` without a motion or with
     /// [`LocalBaOptions::predict_motion`] off; zero for a landmark behind the camera).
-    fn predicted_flow(&self, reference: &Reference) -> Option<Vec<[f64; 2]>> {
+    fn predicted_flow(
+        &self,
+        reference: &Reference,
+        prior_rel: Option<&So3>,
+    ) -> Option<Vec<[f64; 2]>> {
         use roverloc_ba::CameraModel;
-        let motion = self.motion.filter(|_| self.opts.predict_motion)?;
+        let mut motion = self.motion.filter(|_| self.opts.predict_motion)?;
+        if let Some(R) = prior_rel {
+            motion.rotation = *R;
+        }
         let T_cam_world = (self.T_world_cam * motion).inverse();
         let flow = reference
             .ids

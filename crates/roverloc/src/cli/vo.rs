@@ -31,6 +31,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use roverloc_data::euroc::EurocSequence;
 use roverloc_data::{KittiSequence, SimSequence};
+use roverloc_geom::lie::So3;
 use roverloc_image::GrayF32;
 use roverloc_image::io::read_gray;
 use roverloc_nav::euroc_stereo::EurocStereo;
@@ -41,6 +42,7 @@ use roverloc_nav::trajectory_io::{
 use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
 use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
 use roverloc_nav::vo_svo::{SvoOptions, SvoVo};
+use roverloc_sim::scene::SceneConfig;
 use serde_json::json;
 
 use super::output::write_atomic;
@@ -155,6 +157,11 @@ pub struct VoArgs {
     /// Stop at a frame whose images cannot be read, instead of skipping it with a warning.
     #[arg(long)]
     strict: bool,
+    /// Use the IMU attitude as a prior (`--mode local-ba`, `--format sim`: the data set's
+    /// odometry.tum with the Navcam's mounting from rig.toml and scene.toml): it predicts each
+    /// frame's rotation for the tracker and turns a frame whose motion cannot be estimated.
+    #[arg(long)]
+    imu: bool,
     /// Print a JSON summary (per-frame statistics and timing) on stdout.
     #[arg(long)]
     json: bool,
@@ -166,10 +173,19 @@ pub struct VoArgs {
 /// An unreadable sequence (file named), an unwritable output.
 pub fn run(args: &VoArgs) -> Result<ExitCode> {
     let mut truth_poses = None;
+    let mut attitude: Option<Vec<Option<So3>>> = None;
+    if args.imu && (args.format != SequenceFormat::Sim || args.mode != ModeArg::LocalBa) {
+        anyhow::bail!(
+            "--imu needs --format sim and --mode local-ba (the other layouts and methods take no attitude prior yet)"
+        );
+    }
     let source = match args.format {
         SequenceFormat::Kitti | SequenceFormat::Sim => {
             let mut seq = if args.format == SequenceFormat::Sim {
                 let s = SimSequence::open(&args.sequence)?;
+                if args.imu {
+                    attitude = Some(sim_attitudes(&s)?);
+                }
                 truth_poses = s.truth_poses;
                 s.sequence
             } else {
@@ -257,8 +273,9 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
             Err(e) => return Err(e.context(format!("frame {k}"))),
         };
         let tc = Instant::now();
+        let prior = attitude.as_ref().and_then(|a| a[i]);
         let (step, extra, svo) = vo
-            .step(&left, &right)
+            .step(&left, &right, prior)
             .with_context(|| format!("frame {k}"))?;
         let dt = tc.elapsed().as_secs_f64();
         compute_s += dt;
@@ -327,6 +344,7 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         "frames": n,
         "lost": lost,
         "skipped": skipped,
+        "imu": args.imu,
         "mode": match args.mode {
             ModeArg::LocalBa => "local-ba",
             ModeArg::F2f => "f2f",
@@ -366,6 +384,62 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Largest difference between a frame's time and its telemetry row's, seconds.
+const ODOMETRY_TIME_TOLERANCE_S: f64 = 5e-3;
+
+/// The left Navcam's attitude `R_world_cam` at every frame of a simulated sequence: the
+/// telemetered rover attitude (`odometry.tum`, the IMU's) at the frame's time, composed with
+/// the mast's `R_rover_navcam_l` at the sequence's joints (`scene.toml` `capture`); `None`
+/// where no telemetry row has the frame's time.
+fn sim_attitudes(s: &SimSequence) -> Result<Vec<Option<So3>>> {
+    let need = |p: &Option<std::path::PathBuf>, what: &str| {
+        p.clone()
+            .with_context(|| format!("--imu: the data set's dataset.toml names no {what}"))
+    };
+    let (odo_path, scene_path) = (need(&s.odometry, "odometry")?, need(&s.scene, "scene")?);
+    let rig = roverloc_data::dataset::read_rig(&s.rig)?;
+    let text = std::fs::read_to_string(&scene_path)
+        .with_context(|| format!("reading {}", scene_path.display()))?;
+    let scene = SceneConfig::from_toml_str(&text, &scene_path.display().to_string())?;
+    let c = &scene.capture;
+    let joints = [
+        c.mast_expand_deg.to_radians(),
+        0.0,
+        c.sequence_pitch_deg.to_radians(),
+    ];
+    let R_rover_cam = rig
+        .T_rover_navcam_l(&joints)
+        .with_context(|| format!("{}: the sequence's mast joints", scene_path.display()))?
+        .rotation;
+    let odo = read_trajectory(&odo_path, TrajectoryFormat::Tum)?;
+    let times = odo.timestamps.clone().unwrap_or_default();
+    let seq = &s.sequence;
+    let out = seq
+        .frames
+        .iter()
+        .map(|&k| {
+            let t = seq.time(k);
+            // odometry.tum has millisecond time stamps; drive samples are ≥ 1 s apart.
+            let j = times.partition_point(|&x| x < t - ODOMETRY_TIME_TOLERANCE_S);
+            (j < times.len() && (times[j] - t).abs() <= ODOMETRY_TIME_TOLERANCE_S)
+                .then(|| {
+                    So3::from_matrix(&odo.T_world_body[j].fixed_view::<3, 3>(0, 0).into_owned())
+                })
+                .flatten()
+                .map(|R_world_rover| R_world_rover * R_rover_cam)
+        })
+        .collect::<Vec<_>>();
+    let missing = out.iter().filter(|a| a.is_none()).count();
+    if missing > 0 {
+        tracing::warn!(
+            "--imu: {missing} of {} frames have no telemetry row at their time in {}",
+            out.len(),
+            odo_path.display()
+        );
+    }
+    Ok(out)
 }
 
 /// The pair unless its size differs from the first frame's (`size`, set by the first call).
@@ -496,6 +570,7 @@ impl Method {
         &mut self,
         left: &roverloc_image::GrayF32,
         right: &roverloc_image::GrayF32,
+        attitude: Option<So3>,
     ) -> Result<(VoStep, Option<LocalBaExtra>, Option<serde_json::Value>), roverloc_nav::NavError>
     {
         match self {
@@ -514,7 +589,7 @@ impl Method {
                 Ok((s.step, None, Some(svo)))
             }
             Method::LocalBa(v) => {
-                let s = v.step(left, right)?;
+                let s = v.step_with_attitude(left, right, attitude)?;
                 let ba = s.ba.as_ref().map_or(serde_json::Value::Null, |b| {
                     json!({
                         "free_poses": b.free_poses, "points": b.points,
