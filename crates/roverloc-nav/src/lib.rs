@@ -12,7 +12,7 @@
 //! | [`laser`] | 2D laser odometry on CARMEN logs: scan-to-map matching on a multi-resolution occupancy grid, EKF with wheel odometry, the Kümmerle 2009 relation metric | seed 004, Kohlbrecher 2011 |
 //! | [`trajectory_io`] | KITTI / TUM trajectory files (read, write), EuRoC ASL ground truth (read), errors with file and line | KITTI devkit, Sturm et al. 2012, evo `file_interface` |
 //! | [`vo`] | frame-to-frame stereo VO (KLT stereo and tracking, PnP) | seeds 003/004, Geiger 2011 |
-//! | [`vo_svo`] | seed 004's essential-matrix stereo VO ("SVO": 8-point RANSAC per camera, scale from the 5 nearest stereo points), a baseline | seed 004 §3 eq. 1, its ref. [12] |
+//! | [`vo_svo`] | seed 004's essential-matrix stereo VO ("SVO": 8-point RANSAC per camera, scale from the 5 nearest stereo points), a baseline | seed 004 §3 eq. 1, its ref. \[12\] |
 //! | [`vo_local_ba`] | keyframe stereo VO with persistent landmarks and a sliding-window local BA | seed 004, ORB-SLAM2 |
 //! | [`trajectory_eval`] | ATE (SE(3)/Sim(3) Umeyama), RPE at path deltas, KITTI drift (100…800 m and a short 10…50 m variant), start–end distance; equal to evo | evo, KITTI devkit, Umeyama 1991 |
 //!

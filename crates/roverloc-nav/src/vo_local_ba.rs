@@ -1442,6 +1442,48 @@ mod tests {
         assert!((d_est.t() - d_true.t()).norm() < 0.01, "{d_est:?}");
     }
 
+    /// Two frames without texture, while the camera sways: without a prior they keep the
+    /// last pose and the rest of the trajectory inherits the missed rotation; an attitude
+    /// prior turns them.
+    #[test]
+    fn an_attitude_prior_turns_frames_whose_pose_fails() {
+        let scene = Scene::new(7);
+        let flat = GrayF32::from_fn(W, H, |_, _| 0.5).unwrap();
+        let run = |prior: bool| {
+            let mut rng = StdRng::seed_from_u64(3);
+            let mut vo = LocalBaVo::new(rig(), test_options()).unwrap();
+            let mut lost = Vec::new();
+            for k in 0..8 {
+                let attitude = prior.then(|| truth(k).rotation);
+                let s = if k == 3 {
+                    vo.step_with_attitude(&flat, &flat, attitude).unwrap()
+                } else {
+                    let (l, r) = stereo_pair(&scene, &truth(k), 0.0, &mut rng);
+                    vo.step_with_attitude(&l, &r, attitude).unwrap()
+                };
+                if s.step.lost.is_some() {
+                    lost.push(k);
+                }
+            }
+            (lost, vo.trajectory())
+        };
+        let ((lost_a, est_a), (lost_b, est_b)) = (run(false), run(true));
+        assert_eq!(lost_a, vec![3, 4]);
+        assert_eq!(lost_b, vec![3, 4]);
+        let rot_err = |est: &[Se3]| (est[7].rotation.inverse() * truth(7).rotation).angle();
+        let (a, b) = (rot_err(&est_a), rot_err(&est_b));
+        eprintln!("rotation error at frame 7: {a:.5} rad without the prior, {b:.5} with it");
+        assert!(a > 8e-3, "{a}");
+        assert!(b < 2e-3, "{b}");
+        // Frame 3 moved on at the last velocity (frame 4 has none: frame 3 was lost).
+        assert!(
+            (est_b[3].t() - truth(3).t()).norm() < 0.01,
+            "{:?}",
+            est_b[3]
+        );
+        assert!(est_a[3].minus(&est_a[2]).norm() < 1e-12);
+    }
+
     #[test]
     fn bad_rigs_options_and_images_are_errors() {
         let bad = StereoRig {

@@ -9,7 +9,7 @@
 //!
 //! # Method
 //!
-//! Seed 004 §3 (after its ref. [12]), frame to frame:
+//! Seed 004 §3 (after its ref. \[12\]), frame to frame:
 //! 1. Front end (shared with [`crate::vo`]): Shi–Tomasi corners of left image `k`, tracked into
 //!    right image `k` (stereo KLT, forward–backward, same row, disparity ≥ `min_disparity_px`:
 //!    the stereo point `X_lr¹`), and both tracked into images `k + 1` (left `k` → left `k+1`,
@@ -23,7 +23,7 @@
 //!    undefined and eq. (1) divides noise by noise: the motion is `(R, 0)` and the step is
 //!    marked [`SvoCombination::RotationOnly`].
 //! 3. Otherwise, per camera (left, right), `E` by the normalized 8-point in LO-RANSAC
-//!    ([`roverloc_geom::relpose::eight_point_ransac`]: 8-point samples, whitened Sampson
+//!    ([`roverloc_geom::relpose::eight_point_ransac()`]: 8-point samples, whitened Sampson
 //!    distance at `threshold_sigmas` σ, cheirality picks one of the four SVD configurations)
 //!    → `(R, t)` with `|t| = 1`.
 //! 4. Scale, eq. (1): among that camera's RANSAC inliers that triangulate in front of both
@@ -45,7 +45,7 @@
 //!    (a wrong cheirality pick, a bad scale from a mismatched near point) out of the
 //!    average. `T_world_cam(k+1) = T_world_cam(k) · T_cam(k+1)_cam(k)⁻¹` (seed eq. 3).
 //!
-//! Source: seed 004 (§3, eqs. 1 and 3) and its ref. [12] for the scale from the 5 nearest
+//! Source: seed 004 (§3, eqs. 1 and 3) and its ref. \[12\] for the scale from the 5 nearest
 //! points; Hartley 1997 for the normalized 8-point. No refinement, no keyframes, no bundle
 //! adjustment: the seed analyses this basic scheme (and finds it jagged and worse than PnP).
 //!

@@ -509,3 +509,100 @@ fn ba_reports_malformed_bal_with_line_number() {
     assert!(err.contains("line 3"), "{err}");
     assert!(!out.exists());
 }
+
+/// A short simulated drive with a turn in place: `roverloc vo --format sim` scores itself
+/// against the truth (with and without the IMU prior), skips an unreadable frame with a
+/// warning (or stops at it with `--strict`), and names a data set without a sequence.
+#[test]
+fn vo_on_a_simulated_sequence_scores_itself_and_skips_bad_frames() {
+    let dir = scratch("vo-sim");
+    let scene = dir.join("scene.toml");
+    std::fs::write(
+        &scene,
+        "[terrain]\nsize_m = 10.24\nresolution_m = 0.02\n\
+         [traverse]\nstations = 2\nspacing_m = 1.2\nedge_margin_m = 3.0\nturn_step_deg = 2.5\n\
+         [capture]\nnavcam_yaw_deg = []\nhazcam = false\nsequence_stride = 2\n\
+         [check_points]\nnavcam_per_station = 0\nhazcam_per_station = 0\n",
+    )
+    .unwrap();
+    let data = dir.join("data");
+    let sim = bin()
+        .args(["sim", "--seed", "4", "--json", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let frames = std::fs::read_dir(data.join("sequence/image_0"))
+        .unwrap()
+        .count();
+    assert!(frames >= 6, "{frames} frames");
+    let vo = |extra: &[&str], out: &str| {
+        bin()
+            .args(["vo", "--format", "sim", "--json", "--out"])
+            .arg(dir.join(out))
+            .args(extra)
+            .arg(&data)
+            .output()
+            .unwrap()
+    };
+    for extra in [&[][..], &["--imu"][..]] {
+        let run = vo(extra, "t.txt");
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let v: Value = serde_json::from_slice(&run.stdout).unwrap();
+        assert_eq!(v["lost"], 0, "{extra:?}");
+        assert_eq!(v["imu"], !extra.is_empty());
+        let ate = v["truth_eval"]["ate_se3"]["error_m"]["rmse"]
+            .as_f64()
+            .unwrap();
+        let path = v["truth_eval"]["gt_path_length_m"].as_f64().unwrap();
+        assert!(path > 1.0, "{path} m");
+        assert!(ate < 0.01 * path, "{extra:?}: ATE {ate} m over {path} m");
+    }
+    // A corrupt right image: the frame is skipped, the others go on.
+    std::fs::write(data.join("sequence/image_1/000002.png"), b"not a png").unwrap();
+    let run = vo(&[], "skip.txt");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let v: Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(v["skipped"], json!([2]));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("frame 2 skipped"));
+    let rows = std::fs::read_to_string(dir.join("skip.txt")).unwrap();
+    assert_eq!(rows.lines().count(), frames - 1);
+    assert_eq!(
+        v["truth_eval"]["poses"].as_u64(),
+        Some(frames as u64 - 1),
+        "scored against the truth of the frames kept"
+    );
+    // --strict stops there, naming the file, and writes nothing.
+    let run = vo(&["--strict"], "strict.txt");
+    assert!(!run.status.success());
+    let e = String::from_utf8_lossy(&run.stderr);
+    assert!(e.contains("image_1/000002.png"), "{e}");
+    assert!(!dir.join("strict.txt").exists());
+    // A data set without a sequence names dataset.toml's field.
+    let manifest = std::fs::read_to_string(data.join("dataset.toml")).unwrap();
+    let without: String = manifest
+        .lines()
+        .filter(|l| !l.starts_with("sequence"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(data.join("dataset.toml"), without).unwrap();
+    let run = vo(&[], "none.txt");
+    assert!(!run.status.success());
+    let e = String::from_utf8_lossy(&run.stderr);
+    assert!(e.contains("dataset.toml") && e.contains("sequence"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -6,7 +6,7 @@
 //! `T_cam2_cam1 = (R, t)`, `|t| = 1` (`x_cam2 = R x_cam1 + t`, module [`super`]) from
 //! correspondences with outliers, by the method seed 004 uses for its stereo VO "SVO"
 //! (its §3: "the essential matrices … are computed using the normalized 8-point algorithm with
-//! RANSAC outlier detection", after its ref. [12]); and, for the motions that make `E`
+//! RANSAC outlier detection", after its ref. \[12\]); and, for the motions that make `E`
 //! undefined (pure rotation, no motion), the rotation `R` alone (`x_cam2 = R x_cam1`).
 //!
 //! # Method
