@@ -143,6 +143,44 @@ pub struct VoStep {
     pub lost: Option<String>,
 }
 
+impl VoStep {
+    /// A step at `T_world_cam` with nothing tracked yet.
+    pub(crate) fn at(T_world_cam: Se3) -> Self {
+        Self {
+            T_world_cam,
+            with_depth: 0,
+            tracked: 0,
+            inliers: 0,
+            lost: None,
+        }
+    }
+}
+
+/// Checks that a frame's images have one size, the previous frame's (`previous`) if any.
+///
+/// # Errors
+/// [`NavError::Vo`] naming both sizes.
+pub(crate) fn check_frame_size(
+    left: &GrayF32,
+    right: &GrayF32,
+    previous: Option<(u32, u32)>,
+) -> Result<(), NavError> {
+    if left.size() != right.size() {
+        return Err(NavError::Vo(format!(
+            "left image {:?} and right image {:?} differ in size",
+            left.size(),
+            right.size()
+        )));
+    }
+    match previous {
+        Some(p) if p != left.size() => Err(NavError::Vo(format!(
+            "frame size {:?} differs from the previous frame's {p:?}",
+            left.size()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Checks the options both VO front ends share.
 ///
 /// # Errors
@@ -347,29 +385,14 @@ impl StereoVo {
     /// [`NavError::Vo`] when the images do not match each other or the previous frame's
     /// size; a frame whose motion fails is not an error (module doc).
     pub fn step(&mut self, left: &GrayF32, right: &GrayF32) -> Result<VoStep, NavError> {
-        if left.size() != right.size() {
-            return Err(NavError::Vo(format!(
-                "left image {:?} and right image {:?} differ in size",
-                left.size(),
-                right.size()
-            )));
-        }
+        check_frame_size(
+            left,
+            right,
+            self.prev.as_ref().map(|p| p.pyramid.levels[0].size()),
+        )?;
         let pyr = Pyramid::new(left, self.opts.stereo_levels.max(3) + 1, 8);
-        let mut step = VoStep {
-            T_world_cam: self.T_world_cam,
-            with_depth: 0,
-            tracked: 0,
-            inliers: 0,
-            lost: None,
-        };
+        let mut step = VoStep::at(self.T_world_cam);
         if let Some(prev) = &self.prev {
-            if prev.pyramid.levels[0].size() != left.size() {
-                return Err(NavError::Vo(format!(
-                    "frame size {:?} differs from the previous frame's {:?}",
-                    left.size(),
-                    prev.pyramid.levels[0].size()
-                )));
-            }
             step.with_depth = prev.points.len();
             match self.motion(prev, &pyr) {
                 Ok((T_cur_prev, tracked, inliers)) => {

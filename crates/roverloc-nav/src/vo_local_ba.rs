@@ -129,7 +129,7 @@ use roverloc_image::klt::{KltOptions, track, track_guided};
 use roverloc_image::pyramid::Pyramid;
 
 use crate::NavError;
-use crate::vo::{StereoRig, VoOptions, VoStep};
+use crate::vo::{StereoRig, VoOptions, VoStep, check_frame_size};
 
 /// Pixel returned by [`Pinhole`] for points on or behind the camera's principal plane.
 const FAR_PX: f64 = 1e6;
@@ -636,29 +636,21 @@ impl LocalBaVo {
         right: &GrayF32,
         R_ref_cam: Option<So3>,
     ) -> Result<LocalBaStep, NavError> {
+        check_frame_size(
+            left,
+            right,
+            self.reference.as_ref().map(|r| r.pyramid.levels[0].size()),
+        )?;
         // The rotation from the previous frame's prior to this one's, in the camera frame.
         let prior_rel = match (&self.attitude_prev, &R_ref_cam) {
             (Some(a), Some(b)) => Some(a.inverse() * *b),
             _ => None,
         };
         self.attitude_prev = R_ref_cam;
-        if left.size() != right.size() {
-            return Err(NavError::Vo(format!(
-                "left image {:?} and right image {:?} differ in size",
-                left.size(),
-                right.size()
-            )));
-        }
         let levels = self.opts.vo.stereo_levels.max(self.opts.temporal_levels) + 1;
         let pyr = Pyramid::new(left, levels, 8);
         let mut out = LocalBaStep {
-            step: VoStep {
-                T_world_cam: self.T_world_cam,
-                with_depth: 0,
-                tracked: 0,
-                inliers: 0,
-                lost: None,
-            },
+            step: VoStep::at(self.T_world_cam),
             keyframe: false,
             landmarks: 0,
             ba: None,
@@ -669,15 +661,6 @@ impl LocalBaVo {
             self.frame += 1;
             return Ok(out);
         };
-        if reference.pyramid.levels[0].size() != left.size() {
-            let size = reference.pyramid.levels[0].size();
-            self.reference = Some(reference);
-            return Err(NavError::Vo(format!(
-                "frame size {:?} differs from the previous frame's {:?}",
-                left.size(),
-                size
-            )));
-        }
         out.step.with_depth = reference.ids.len();
         let T_world_prev = self.T_world_cam;
         let guesses = self.predicted_flow(&reference, prior_rel.as_ref());
@@ -699,7 +682,7 @@ impl LocalBaVo {
             // flow (which keeps the parallax of the predicted translation) as the difference
             // from its median; without a prediction every track starts at the translation.
             let guesses = match &guesses {
-                Some(g) => {
+                Some(g) if !g.is_empty() => {
                     let median = |c: usize| {
                         let mut v: Vec<f64> = g.iter().map(|f| f[c]).collect();
                         v.sort_by(f64::total_cmp);
@@ -708,7 +691,7 @@ impl LocalBaVo {
                     let d = [shift.flow[0] - median(0), shift.flow[1] - median(1)];
                     g.iter().map(|f| [f[0] + d[0], f[1] + d[1]]).collect()
                 }
-                None => vec![shift.flow; reference.px.len()],
+                _ => vec![shift.flow; reference.px.len()],
             };
             let retry = self.track_pose(&reference, &pyr, Some(&guesses));
             tracing::debug!(
@@ -780,18 +763,25 @@ impl LocalBaVo {
 
     /// The displacement of every reference pixel to where its landmark projects at the
     /// constant-velocity prediction `T_world_cam · motion`, the motion's rotation replaced by
-    /// the attitude prior's `prior_rel` when there is one (`None` without a motion or with
-    /// [`LocalBaOptions::predict_motion`] off; zero for a landmark behind the camera).
+    /// the attitude prior's `prior_rel` when there is one (the prior alone without a motion;
+    /// `None` with neither or with [`LocalBaOptions::predict_motion`] off; zero for a landmark
+    /// behind the camera).
     fn predicted_flow(
         &self,
         reference: &Reference,
         prior_rel: Option<&So3>,
     ) -> Option<Vec<[f64; 2]>> {
         use roverloc_ba::CameraModel;
-        let mut motion = self.motion.filter(|_| self.opts.predict_motion)?;
-        if let Some(R) = prior_rel {
-            motion.rotation = *R;
+        if !self.opts.predict_motion {
+            return None;
         }
+        let motion = match (self.motion, prior_rel) {
+            (Some(m), Some(R)) => Se3::new(*R, m.translation),
+            (Some(m), None) => m,
+            // After a lost frame: the prior's rotation alone.
+            (None, Some(R)) => Se3::new(*R, Vector3::zeros()),
+            (None, None) => return None,
+        };
         let T_cam_world = (self.T_world_cam * motion).inverse();
         let flow = reference
             .ids

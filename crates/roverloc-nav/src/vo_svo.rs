@@ -83,7 +83,8 @@ use roverloc_image::pyramid::Pyramid;
 
 use crate::NavError;
 use crate::vo::{
-    StereoMatches, StereoRig, VoOptions, VoStep, check_options, klt_options, stereo_matches,
+    StereoMatches, StereoRig, VoOptions, VoStep, check_frame_size, check_options, klt_options,
+    stereo_matches,
 };
 
 /// Options of [`SvoVo`].
@@ -500,36 +501,21 @@ impl SvoVo {
     /// [`NavError::Vo`] when the images do not match each other or the previous frame's
     /// size; a frame whose motion fails is not an error (module doc).
     pub fn step(&mut self, left: &GrayF32, right: &GrayF32) -> Result<SvoStep, NavError> {
-        if left.size() != right.size() {
-            return Err(NavError::Vo(format!(
-                "left image {:?} and right image {:?} differ in size",
-                left.size(),
-                right.size()
-            )));
-        }
+        check_frame_size(
+            left,
+            right,
+            self.prev.as_ref().map(|p| p.left.levels[0].size()),
+        )?;
         let levels = self.opts.vo.stereo_levels.max(3) + 1;
         let (lp, rp) = (
             Pyramid::new(left, levels, 8),
             Pyramid::new(right, levels, 8),
         );
         let mut out = SvoStep {
-            step: VoStep {
-                T_world_cam: self.T_world_cam,
-                with_depth: 0,
-                tracked: 0,
-                inliers: 0,
-                lost: None,
-            },
+            step: VoStep::at(self.T_world_cam),
             motion: None,
         };
         if let Some(prev) = &self.prev {
-            if prev.left.levels[0].size() != left.size() {
-                return Err(NavError::Vo(format!(
-                    "frame size {:?} differs from the previous frame's {:?}",
-                    left.size(),
-                    prev.left.levels[0].size()
-                )));
-            }
             out.step.with_depth = prev.stereo.points.len();
             let mut rng = StdRng::seed_from_u64(self.opts.vo.seed.wrapping_add(self.frame));
             let res = self.tracks(prev, &lp, &rp).and_then(|t| {

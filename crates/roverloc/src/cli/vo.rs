@@ -19,9 +19,10 @@
 //! from the last good frame, and the trajectory has no row for it (TUM rows keep their time
 //! stamps; a KITTI trajectory is then shorter than the sequence). `--strict` stops at such a
 //! frame instead, with the file named. A frame whose motion cannot be estimated is kept
-//! (motion taken as zero), warned about and counted in the summary. The trajectory is written atomically when the run completes; with the local
-//! BA it holds the keyframes at their final BA estimate and every other frame relative to
-//! its keyframe.
+//! (motion taken as zero; with `--imu`, rotated by the attitude prior and moved on at the last
+//! velocity), warned about and counted in the summary. The trajectory is written atomically
+//! when the run completes; with the local BA it holds the keyframes at their final BA
+//! estimate and every other frame relative to its keyframe.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -281,7 +282,12 @@ pub fn run(args: &VoArgs) -> Result<ExitCode> {
         compute_s += dt;
         if let Some(why) = &step.lost {
             lost += 1;
-            tracing::warn!("frame {k}: motion not estimated ({why}); taken as zero");
+            let taken = if prior.is_some() {
+                "rotation from the IMU prior"
+            } else {
+                "taken as zero"
+            };
+            tracing::warn!("frame {k}: motion not estimated ({why}); {taken}");
         }
         poses.push(step.T_world_cam);
         times.push(source.time(i));
