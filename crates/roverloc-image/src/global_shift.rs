@@ -13,7 +13,8 @@
 //! the best shift is doubled and searched again within ±2 pixels on each finer level, down to
 //! the first level whose larger side is at most [`ShiftOptions::finest_level_size`]. Brute
 //! force (no FFT) because the coarse levels are small (64² pixels at level 4 of a 1024² image:
-//! about 1 700 shifts of about 3 000 pixels) and the overlap-normalised ZNCC, which phase
+//! about 1 700 shifts of about 3 000 pixels; KITTI's 1241 × 376 at level 3, 155 × 47: about
+//! 4 600 shifts within the overlap limit) and the overlap-normalised ZNCC, which phase
 //! correlation does not give, is what rejects a shift that only matches a border strip.
 //!
 //! Conventions: the flow is `next − prev` in level-0 pixels, as [`crate::klt::track_guided`]
@@ -48,7 +49,7 @@ impl Default for ShiftOptions {
     fn default() -> Self {
         Self {
             max_shift_px: 320.0,
-            min_level_size: 48,
+            min_level_size: 32,
             finest_level_size: 256,
             min_overlap: 0.4,
             min_zncc: 0.3,
