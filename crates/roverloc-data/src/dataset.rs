@@ -62,6 +62,23 @@ pub struct Dataset {
     pub truth: Vec<StationTruth>,
 }
 
+/// Reads `root/dataset.toml` (its path and the manifest), checking the format version.
+///
+/// # Errors
+/// [`DataError`] naming the file and field.
+fn read_manifest(root: &Path) -> Result<(PathBuf, Manifest), DataError> {
+    let mpath = root.join("dataset.toml");
+    let manifest: Manifest = parse_toml(&read_text(&mpath)?, &mpath)?;
+    if manifest.format_version != 1 {
+        return Err(DataError::field(
+            &mpath,
+            "format_version",
+            format!("version {} is not supported", manifest.format_version),
+        ));
+    }
+    Ok((mpath, manifest))
+}
+
 /// Reads a rig file.
 ///
 /// # Errors
@@ -80,15 +97,7 @@ impl Dataset {
     /// # Errors
     /// [`DataError`] naming the file and field.
     pub fn open(root: &Path) -> Result<Self, DataError> {
-        let mpath = root.join("dataset.toml");
-        let manifest: Manifest = parse_toml(&read_text(&mpath)?, &mpath)?;
-        if manifest.format_version != 1 {
-            return Err(DataError::field(
-                &mpath,
-                "format_version",
-                format!("version {} is not supported", manifest.format_version),
-            ));
-        }
+        let (mpath, manifest) = read_manifest(root)?;
         if manifest.stations.is_empty() {
             return Err(DataError::field(&mpath, "stations", "no station folders"));
         }
@@ -166,8 +175,7 @@ impl SimSequence {
     /// [`DataError`] naming `dataset.toml` when it has no `sequence` (the data set was
     /// simulated without one), or the sequence's file and line.
     pub fn open(root: &Path) -> Result<Self, DataError> {
-        let mpath = root.join("dataset.toml");
-        let manifest: Manifest = parse_toml(&read_text(&mpath)?, &mpath)?;
+        let (mpath, manifest) = read_manifest(root)?;
         let Some(seq) = &manifest.sequence else {
             return Err(DataError::field(
                 &mpath,

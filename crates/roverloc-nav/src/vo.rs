@@ -160,7 +160,7 @@ impl VoStep {
 ///
 /// # Errors
 /// [`NavError::Vo`] naming both sizes.
-pub(crate) fn check_frame_size(
+pub fn check_frame_size(
     left: &GrayF32,
     right: &GrayF32,
     previous: Option<(u32, u32)>,

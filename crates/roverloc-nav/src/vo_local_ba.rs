@@ -1399,28 +1399,35 @@ mod tests {
         assert!(c.iter().all(|v| v.abs() < 0.01), "{c:?}");
     }
 
-    #[test]
-    fn a_textureless_frame_restarts_the_map_and_the_sequence_goes_on() {
+    /// Frames `0..n` of scene 7 with frame 3 replaced by a textureless pair; `prior` feeds the
+    /// true attitude to [`LocalBaVo::step_with_attitude`]. The lost frames and the trajectory.
+    fn run_with_flat_frame_3(n: usize, prior: bool) -> (Vec<usize>, Vec<Se3>) {
         let scene = Scene::new(7);
+        let flat = GrayF32::from_fn(W, H, |_, _| 0.5).unwrap();
         let mut rng = StdRng::seed_from_u64(3);
         let mut vo = LocalBaVo::new(rig(), test_options()).unwrap();
-        let flat = GrayF32::from_fn(W, H, |_, _| 0.5).unwrap();
         let mut lost = Vec::new();
-        for k in 0..7 {
+        for k in 0..n {
+            let attitude = prior.then(|| truth(k).rotation);
             let s = if k == 3 {
-                vo.step(&flat, &flat).unwrap()
+                vo.step_with_attitude(&flat, &flat, attitude).unwrap()
             } else {
                 let (l, r) = stereo_pair(&scene, &truth(k), 0.0, &mut rng);
-                vo.step(&l, &r).unwrap()
+                vo.step_with_attitude(&l, &r, attitude).unwrap()
             };
             if s.step.lost.is_some() {
                 lost.push(k);
             }
         }
+        (lost, vo.trajectory())
+    }
+
+    #[test]
+    fn a_textureless_frame_restarts_the_map_and_the_sequence_goes_on() {
+        let (lost, est) = run_with_flat_frame_3(7, false);
         // Frame 3 is lost (pose held); frame 4 finds no landmarks in the flat keyframe and is
         // lost too, restarting the map on texture; frames 5 and 6 track again.
         assert_eq!(lost, vec![3, 4]);
-        let est = vo.trajectory();
         assert_eq!(est.len(), 7);
         assert!(
             est[3].minus(&est[2]).norm() < 1e-12,
@@ -1437,27 +1444,10 @@ mod tests {
     /// prior turns them.
     #[test]
     fn an_attitude_prior_turns_frames_whose_pose_fails() {
-        let scene = Scene::new(7);
-        let flat = GrayF32::from_fn(W, H, |_, _| 0.5).unwrap();
-        let run = |prior: bool| {
-            let mut rng = StdRng::seed_from_u64(3);
-            let mut vo = LocalBaVo::new(rig(), test_options()).unwrap();
-            let mut lost = Vec::new();
-            for k in 0..8 {
-                let attitude = prior.then(|| truth(k).rotation);
-                let s = if k == 3 {
-                    vo.step_with_attitude(&flat, &flat, attitude).unwrap()
-                } else {
-                    let (l, r) = stereo_pair(&scene, &truth(k), 0.0, &mut rng);
-                    vo.step_with_attitude(&l, &r, attitude).unwrap()
-                };
-                if s.step.lost.is_some() {
-                    lost.push(k);
-                }
-            }
-            (lost, vo.trajectory())
-        };
-        let ((lost_a, est_a), (lost_b, est_b)) = (run(false), run(true));
+        let ((lost_a, est_a), (lost_b, est_b)) = (
+            run_with_flat_frame_3(8, false),
+            run_with_flat_frame_3(8, true),
+        );
         assert_eq!(lost_a, vec![3, 4]);
         assert_eq!(lost_b, vec![3, 4]);
         let rot_err = |est: &[Se3]| (est[7].rotation.inverse() * truth(7).rotation).angle();

@@ -40,7 +40,7 @@ use roverloc_nav::trajectory_eval::{EvalOptions, EvalReport, evaluate};
 use roverloc_nav::trajectory_io::{
     Trajectory, TrajectoryFormat, kitti_text, read_trajectory, tum_text,
 };
-use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep};
+use roverloc_nav::vo::{PnpChoice, StereoRig, StereoVo, VoOptions, VoStep, check_frame_size};
 use roverloc_nav::vo_local_ba::{LocalBaOptions, LocalBaVo};
 use roverloc_nav::vo_svo::{SvoOptions, SvoVo};
 use roverloc_sim::scene::SceneConfig;
@@ -448,27 +448,14 @@ fn sim_attitudes(s: &SimSequence) -> Result<Vec<Option<So3>>> {
     Ok(out)
 }
 
-/// The pair unless its size differs from the first frame's (`size`, set by the first call).
+/// The pair unless the VO would refuse its size ([`check_frame_size`]: the two differ, or
+/// differ from the first frame's `size`, which the first call sets).
 fn same_size(
     (left, right): (GrayF32, GrayF32),
     size: &mut Option<(u32, u32)>,
 ) -> Result<(GrayF32, GrayF32)> {
-    let (l, r) = (
-        (left.width(), left.height()),
-        (right.width(), right.height()),
-    );
-    let want = *size.get_or_insert(l);
-    if l != want || r != want || l.0 == 0 || l.1 == 0 {
-        anyhow::bail!(
-            "images of {}×{} (left) and {}×{} (right) pixels, the sequence's are {}×{}",
-            l.0,
-            l.1,
-            r.0,
-            r.1,
-            want.0,
-            want.1
-        );
-    }
+    check_frame_size(&left, &right, *size)?;
+    size.get_or_insert(left.size());
     Ok((left, right))
 }
 
